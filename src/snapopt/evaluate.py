@@ -1,0 +1,67 @@
+"""The one evaluator: every reported figure is recomputed here from the final trajectory."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import physics
+from .problem import ANKLE_TOL, MOMENTUM_TOL, ZMP_TOL, Problem
+
+LIMIT_TOL = 1e-9  # rad
+
+
+def evaluate(problem: Problem, q: np.ndarray) -> dict:
+    """Recompute positions, ZMP, h_n and every metric of trajectory ``q`` [K+1, n].
+
+    ZMP and h are NaN at samples 0 and K, where they are not defined (JSON null).
+    ``feasible`` is True only when every criterion holds within tolerance and all is finite.
+    """
+    p = problem
+    q = np.asarray(q, dtype=float)
+    K = p.K
+    x, z = physics.mass_positions(p.kin, q)
+    ax, az = physics.ankle_position(p.kin, q)
+    ankle = np.hstack([ax, az])
+    zmp = np.full(K + 1, np.nan)
+    fz = np.full(K + 1, np.nan)
+    zmp[1:-1], fz[1:-1], _ = physics.zmp_trajectory(x, z, p.w, p.dt)
+    h = np.full(K + 1, np.nan)
+    h[1:-1] = physics.momentum_trajectory(x, z, p.w, p.dt)
+    hn = h / p.scale
+    xc, zc = physics.center_of_mass(x, z, p.w)
+    inner = slice(1, K)
+    zmp_v = np.maximum.reduce([p.zmp_lower[inner] - zmp[inner], zmp[inner] - p.zmp_upper[inner],
+                               np.zeros(K - 1)])
+    mom_v = np.maximum(np.abs(hn[inner]) - p.band_n, 0.0)
+    ankle_err = np.linalg.norm(ankle - p.ankle_ref, axis=1)
+    lim_v = np.maximum.reduce([p.limits[:, 0] - q, q - p.limits[:, 1], np.zeros_like(q)])
+    acc = (q[2:] - 2 * q[1:-1] + q[:-2]) / p.dt**2
+    finite = bool(np.all(np.isfinite(q)) and np.all(np.isfinite(zmp[inner]))
+                  and np.all(np.isfinite(h[inner])) and np.all(fz[inner] > 0))
+    metrics = {
+        "max_zmp_violation_m": _max(zmp_v),
+        "max_momentum_violation": _max(mom_v),
+        "rms_deviation_deg": math.degrees(float(np.sqrt(np.mean((q - p.q_ref) ** 2)))),
+        "max_swing_ankle_error_m": _max(ankle_err),
+        "max_limit_violation_deg": math.degrees(_max(lim_v)),
+        "objective": p.objective(q) if np.all(np.isfinite(q)) else math.inf,
+        "rms_joint_acceleration_rad_s2": float(np.sqrt(np.mean(acc**2))),
+        "max_abs_momentum": _max(np.abs(hn[inner])),
+    }
+    feasible = (finite and metrics["max_zmp_violation_m"] <= ZMP_TOL
+                and metrics["max_momentum_violation"] <= MOMENTUM_TOL
+                and metrics["max_swing_ankle_error_m"] <= ANKLE_TOL + 1e-9
+                and metrics["max_limit_violation_deg"] <= math.degrees(LIMIT_TOL))
+    return {"q": q, "x": x, "z": z, "ankle": ankle, "zmp": zmp, "fz": fz, "h": h, "hn": hn,
+            "cm": np.hstack([xc, zc]), "zmp_violation": zmp_v, "momentum_violation": mom_v,
+            "metrics": metrics, "finite": finite, "feasible": bool(feasible)}
+
+
+def _max(a) -> float:
+    a = np.asarray(a, dtype=float)
+    if a.size == 0:
+        return 0.0
+    if not np.all(np.isfinite(a)):
+        return math.inf
+    return float(np.max(a))

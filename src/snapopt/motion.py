@@ -1,0 +1,143 @@
+"""A motion: snapshots (desired postures) in time, plus the sampling and the momentum band."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import InputError, Problems, did_you_mean
+from .tomlio import read_toml, resolve
+
+_MOTION_KEYS = ("name", "model", "description", "duration", "sample_time", "V", "band",
+                "band_absolute", "height", "interpolation", "snapshots")
+_SNAP_KEYS = ("t", "angles")
+INTERPOLATIONS = ("cubic", "pchip", "linear")
+HEIGHTS = ("stature", "cm")
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """A desired posture at time ``t`` (s); ``angles`` maps joint name to angle in rad."""
+
+    t: float
+    angles: dict
+
+
+@dataclass(frozen=True)
+class Motion:
+    """A motion file, validated.
+
+    duration, sample_time: s. V: walking speed in m/s (0 for a motion that is not a walk).
+    band: the |h_C,y| band; dimensionless h_n when ``band_kind == "normalized"``
+    (default 0.02), kg·m²/s when ``"absolute"``. height: which H normalises h_n,
+    the model's stature or the mean CM height of the reference.
+    """
+
+    name: str
+    duration: float
+    snapshots: tuple[Snapshot, ...]
+    sample_time: float = 0.01
+    V: float = 0.0
+    band: float = 0.02
+    band_kind: str = "normalized"
+    height: str = "stature"
+    interpolation: str = "cubic"
+    model: str | None = None
+    source: str = "<dict>"
+    raw: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "model": self.model, "duration": self.duration,
+                "sample_time": self.sample_time, "V": self.V, "band": self.band,
+                "band_kind": self.band_kind, "height": self.height,
+                "interpolation": self.interpolation,
+                "snapshots": [{"t": s.t, "angles": {k: math.degrees(v) for k, v in s.angles.items()}}
+                              for s in self.snapshots]}
+
+    def check_against(self, model) -> None:
+        """Check that the snapshots name exactly the model's joints, inside their limits."""
+        pr = Problems(self.source)
+        joints = model.joints
+        lim = dict(zip(joints, model.limits))
+        for i, s in enumerate(self.snapshots):
+            w = f"snapshots[{i}].angles"
+            for k, v in s.angles.items():
+                if k not in lim:
+                    pr.add(f"{w}.{k}", f"unknown joint for model {model.name!r}{did_you_mean(k, joints)}")
+                else:
+                    lo, hi = lim[k]
+                    if not lo - 1e-12 <= v <= hi + 1e-12:
+                        pr.add(f"{w}.{k}", f"{math.degrees(v):g} deg is outside the joint limits "
+                               f"[{math.degrees(lo):g}, {math.degrees(hi):g}]")
+            missing = [j for j in joints if j not in s.angles]
+            if missing:
+                pr.add(w, f"missing joint(s) {', '.join(missing)}")
+        pr.raise_if_any()
+
+
+def load_motion(name_or_path: str | Path) -> Motion:
+    """Load a bundled motion by name (``"walk"``) or a motion TOML file."""
+    if isinstance(name_or_path, Motion):
+        return name_or_path
+    path = resolve(name_or_path, "motions")
+    return motion_from_dict(read_toml(path), source=str(path))
+
+
+def motion_from_dict(data: dict, source: str = "<dict>") -> Motion:
+    """Validate a parsed motion table; raise InputError listing every problem."""
+    pr = Problems(source)
+    pr.unknown_keys(data, _MOTION_KEYS, "")
+    name = pr.string(data, "name", "")
+    model = pr.string(data, "model", "", required=False)
+    duration = pr.number(data, "duration", "", positive=True)
+    dt = pr.number(data, "sample_time", "", required=False, default=0.01, positive=True)
+    if dt is not None and duration is not None and dt > duration:
+        pr.add("sample_time", f"{dt:g} s is larger than the duration {duration:g} s")
+    V = pr.number(data, "V", "", required=False, default=0.0, nonneg=True)
+    interp = pr.string(data, "interpolation", "", required=False, default="cubic", choices=INTERPOLATIONS)
+    height = pr.string(data, "height", "", required=False, default="stature", choices=HEIGHTS)
+    if "band" in data and "band_absolute" in data:
+        pr.add("band", "give either band (normalised) or band_absolute (kg m^2/s), not both")
+    if "band_absolute" in data:
+        band, kind = pr.number(data, "band_absolute", "", positive=True), "absolute"
+    else:
+        band, kind = pr.number(data, "band", "", required=False, default=0.02, positive=True), "normalized"
+        if V is not None and V <= 0:
+            pr.add("V", "a normalised band needs a walking speed V > 0 (h_n = h_C/(M*H*V)); "
+                   "give V, or band_absolute in kg m^2/s")
+    snaps: list[Snapshot] = []
+    raw_snaps = pr.table_list(data, "snapshots")
+    if "snapshots" in data and len(raw_snaps) < 2:
+        pr.add("snapshots", f"need at least 2 snapshots, got {len(raw_snaps)}")
+    prev = None
+    for i, s in enumerate(raw_snaps):
+        w = f"snapshots[{i}]"
+        pr.unknown_keys(s, _SNAP_KEYS, w)
+        t = pr.number(s, "t", w)
+        if t is not None:
+            if duration is not None and not 0.0 <= t <= duration + 1e-12:
+                pr.add(f"{w}.t", f"{t:g} s lies outside [0, duration = {duration:g}]")
+            if prev is not None and t <= prev:
+                pr.add(f"{w}.t", f"times must be strictly increasing ({t:g} after {prev:g})")
+            prev = t
+        ang = s.get("angles")
+        if not isinstance(ang, dict):
+            pr.add(f"{w}.angles", "missing required table of joint angles in degrees"
+                   if ang is None else f"expected a table, got {type(ang).__name__}")
+            continue
+        angles = {}
+        for k in ang:
+            v = pr.number(ang, k, f"{w}.angles")
+            if v is not None:
+                angles[k] = math.radians(v)
+        if t is not None and len(angles) == len(ang):
+            snaps.append(Snapshot(t, angles))
+    if raw_snaps and duration is not None and not pr.items:
+        ts = [s.t for s in snaps]
+        if abs(ts[0]) > 1e-9 or abs(ts[-1] - duration) > 1e-9:
+            pr.add("snapshots", f"the first snapshot must be at t = 0 and the last at t = duration "
+                   f"({duration:g} s); got {ts[0]:g} and {ts[-1]:g}")
+    pr.raise_if_any()
+    return Motion(name=name, duration=duration, snapshots=tuple(snaps), sample_time=dt, V=V,
+                  band=band, band_kind=kind, height=height, interpolation=interp, model=model,
+                  source=source, raw=data)

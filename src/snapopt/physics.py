@@ -1,0 +1,154 @@
+"""Forward kinematics, ZMP and CM angular momentum, defined once.
+
+Every function here evaluates on numpy arrays (rows are samples, vectorised, no loop over
+samples or masses) and on CasADi symbols (a row vector for one sample).  The NLP and QP
+backends build their CasADi Functions from these same definitions (``casadi_functions``).
+
+Discretisation (docs/formats.md):
+- accelerations: central difference, eq. (19), on interior samples k = 1..K-1;
+- velocities: forward difference, eq. (37), on samples k = 0..K-1;
+- both criteria (ZMP, eq. 7; h_C,y, eq. 27 minus r_C x p_C) are imposed and reported
+  on the interior samples k = 1..K-1; samples 0 and K are the fixed end postures.
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+G = 9.81  # m/s^2
+
+
+def _sym(a) -> bool:
+    return isinstance(a, (ca.SX, ca.MX))
+
+
+def _mm(a, b):
+    return ca.mtimes(a, b) if _sym(a) else a @ b
+
+
+def _sin(a):
+    return ca.sin(a) if _sym(a) else np.sin(a)
+
+
+def _cos(a):
+    return ca.cos(a) if _sym(a) else np.cos(a)
+
+
+def link_directions(kin, q):
+    """Absolute link directions phi [.., L] (rad, from up, positive forward) for angles q [.., n]."""
+    return _mm(q, kin.C.T) + kin.phi0[None, :]
+
+
+def link_vectors(kin, q):
+    """Each link's proximal-to-distal vector: (dx, dz), each [.., L], in m."""
+    phi = link_directions(kin, q)
+    return _sin(phi) * kin.lengths[None, :], _cos(phi) * kin.lengths[None, :]
+
+
+def points(kin, q, rows):
+    """Positions (x, z) [.., P] of points that are fixed combinations ``rows`` [P, L] of link vectors."""
+    dx, dz = link_vectors(kin, q)
+    return _mm(dx, rows.T), _mm(dz, rows.T)
+
+
+def mass_positions(kin, q):
+    """Point-mass positions (x, z), each [.., N], m in frame O."""
+    return points(kin, q, kin.B)
+
+
+def ankle_position(kin, q):
+    """Swing-ankle position (x, z), each [.., 1], m in frame O."""
+    return points(kin, q, kin.ankle[None, :])
+
+
+def center_of_mass(x, z, w):
+    """CM (x_C, z_C) of eq. (10), each [.., 1]."""
+    M = float(np.sum(w))
+    return _mm(x, w[:, None]) / M, _mm(z, w[:, None]) / M
+
+
+def zmp_moment(xm, x, xp, zm, z, zp, w, dt, g=G):
+    """F_z (eq. 2) and -M_y (eq. 12) at a sample from the central difference of eq. (19).
+
+    xm, x, xp (and z) are the positions at k-1, k, k+1, each [.., N]. Returns two [.., 1].
+    """
+    ax = (xp - 2 * x + xm) / dt**2
+    az = (zp - 2 * z + zm) / dt**2
+    Fz = _mm(az + g, w[:, None])
+    minus_My = _mm((az + g) * x - ax * z, w[:, None])
+    return Fz, minus_My
+
+
+def cm_momentum(x, xp, z, zp, w, dt):
+    """h_C,y = sum m_i((z_i - z_C) xdot_i - (x_i - x_C) zdot_i) [.., 1], kg m^2/s.
+
+    Velocities are the forward difference of eq. (37) between samples k and k+1.
+    Equals h_O,y (eq. 27) minus [r_C x p_C]_y.
+    """
+    xd = (xp - x) / dt
+    zd = (zp - z) / dt
+    xc, zc = center_of_mass(x, z, w)
+    return _mm((z - zc) * xd - (x - xc) * zd, w[:, None])
+
+
+# ---- trajectory-level numpy helpers (interior samples k = 1..K-1) ----
+
+def zmp_trajectory(x, z, w, dt, g=G):
+    """ZMP x (eq. 7) on the interior samples, [K-1], from positions [K+1, N]."""
+    Fz, mMy = zmp_moment(x[:-2], x[1:-1], x[2:], z[:-2], z[1:-1], z[2:], w, dt, g)
+    return (mMy / Fz)[:, 0], Fz[:, 0], mMy[:, 0]
+
+
+def momentum_trajectory(x, z, w, dt):
+    """h_C,y on the interior samples, [K-1], from positions [K+1, N]."""
+    return cm_momentum(x[1:-1], x[2:], z[1:-1], z[2:], w, dt)[:, 0]
+
+
+# ---- analytic Jacobians (numpy) ----
+
+def jacobians(kin, q, rows):
+    """d(x, z)/dq of the points ``rows`` [P, L]: two arrays [K+1, P, n]."""
+    phi = link_directions(kin, q)
+    lc = np.cos(phi) * kin.lengths
+    ls = np.sin(phi) * kin.lengths
+    Jx = np.einsum("pl,kl,lj->kpj", rows, lc, kin.C)
+    Jz = -np.einsum("pl,kl,lj->kpj", rows, ls, kin.C)
+    return Jx, Jz
+
+
+def mass_jacobian_x(kin, q):
+    """J of eqs. (24)/(41): d x_i / d theta per sample, [K+1, N, n]."""
+    return jacobians(kin, q, kin.B)[0]
+
+
+def ankle_jacobian(kin, q):
+    """d(ankle x, ankle z)/d theta per sample, [K+1, 2, n]."""
+    Jx, Jz = jacobians(kin, q, kin.ankle[None, :])
+    return np.concatenate([Jx, Jz], axis=1)
+
+
+# ---- CasADi Functions of the same definitions ----
+
+def casadi_functions(model):
+    """Per-sample CasADi Functions (column-vector inputs) built from the definitions above.
+
+    fk(q[n]) -> (x[N], z[N], ankle[2]);
+    zmp(xm, x, xp, zm, z, zp, dt) -> (F_z, -M_y);
+    hc(x, xp, z, zp, dt) -> h_C,y.
+    """
+    kin = model.kinematics()
+    w = model.mass_vector
+    n, N = model.n_joints, len(w)
+    q = ca.SX.sym("q", n)
+    x, z = mass_positions(kin, q.T)
+    ax, az = ankle_position(kin, q.T)
+    fk = ca.Function("fk", [q], [x.T, z.T, ca.vertcat(ax, az)], ["q"], ["x", "z", "ankle"])
+    s = {k: ca.SX.sym(k, N) for k in ("xm", "x", "xp", "zm", "z", "zp")}
+    dt = ca.SX.sym("dt")
+    Fz, mMy = zmp_moment(s["xm"].T, s["x"].T, s["xp"].T, s["zm"].T, s["z"].T, s["zp"].T, w, dt)
+    zmp = ca.Function("zmp", [s["xm"], s["x"], s["xp"], s["zm"], s["z"], s["zp"], dt], [Fz, mMy],
+                      ["xm", "x", "xp", "zm", "z", "zp", "dt"], ["Fz", "minus_My"])
+    h = cm_momentum(s["x"].T, s["xp"].T, s["z"].T, s["zp"].T, w, dt)
+    hc = ca.Function("hc", [s["x"], s["xp"], s["z"], s["zp"], dt], [h],
+                     ["x", "xp", "z", "zp", "dt"], ["h"])
+    return {"fk": fk, "zmp": zmp, "hc": hc}

@@ -1,0 +1,107 @@
+"""The Problem every backend solves: time grid, reference, bounds, band, task, limits."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.interpolate import CubicSpline, PchipInterpolator, make_interp_spline
+
+from . import physics
+from .errors import InputError
+from .model import Model, load_model
+from .motion import Motion, load_motion
+
+ZMP_TOL = 1e-4       # m
+MOMENTUM_TOL = 1e-4  # in the band's units (h_n for a normalised band)
+ANKLE_TOL = 1e-3     # m, swing-ankle path
+GROUND_TOL = 1e-3    # m, how far below z = 0 the reference swing ankle may dip
+SMOOTHNESS = 1e-6    # s^4, default lambda of the objective
+
+
+def interpolate(motion: Motion, joints: list[str], t: np.ndarray) -> np.ndarray:
+    """The snapshots splined in joint space (scipy.interpolate), sampled at ``t``: [len(t), n] rad."""
+    ts = np.array([s.t for s in motion.snapshots])
+    ys = np.array([[s.angles[j] for j in joints] for s in motion.snapshots])
+    if motion.interpolation == "pchip":
+        f = PchipInterpolator(ts, ys, axis=0)
+    elif motion.interpolation == "linear" or len(ts) == 2:
+        f = make_interp_spline(ts, ys, k=1, axis=0)
+    else:
+        f = CubicSpline(ts, ys, axis=0, bc_type="not-a-knot")
+    return f(t)
+
+
+class Problem:
+    """A model and a motion turned into arrays on one time grid of K+1 samples.
+
+    Attributes (units): ``t`` [K+1] s; ``dt`` s; ``q_ref`` [K+1, n] rad; ``zmp_lower``,
+    ``zmp_upper`` [K+1] m (constant -L1, L2 in single support); ``band`` on |h_C,y| in
+    kg·m²/s and ``scale`` (M·H·V, or 1 for an absolute band) so that h_n = h_C,y/scale;
+    ``ankle_ref`` [K+1, 2] m, the swing-ankle path to keep; ``limits`` [n, 2] rad;
+    ``q_start``, ``q_end`` the fixed end postures; ``weights`` [n] and ``smoothness``
+    (lambda, s^4) of the objective.
+    """
+
+    def __init__(self, model: Model | str, motion: Motion | str, sample_time: float | None = None,
+                 weights=None, smoothness: float = SMOOTHNESS):
+        self.model = load_model(model)
+        self.motion = load_motion(motion)
+        self.motion.check_against(self.model)
+        m = self.motion
+        dt = m.sample_time if sample_time is None else float(sample_time)
+        if not (math.isfinite(dt) and 0 < dt <= m.duration):
+            raise InputError(f"sample_time: must lie in (0, duration = {m.duration:g}] s, got {dt:g}")
+        self.K = max(2, int(round(m.duration / dt)))
+        self.dt = m.duration / self.K
+        self.t = np.linspace(0.0, m.duration, self.K + 1)
+        self.joints = self.model.joints
+        self.q_ref = interpolate(m, self.joints, self.t)
+        self.limits = self.model.limits
+        self.q_ref = np.clip(self.q_ref, self.limits[:, 0], self.limits[:, 1])
+        self.q_start, self.q_end = self.q_ref[0].copy(), self.q_ref[-1].copy()
+        self.kin = self.model.kinematics()
+        self.w = self.model.mass_vector
+        self.zmp_lower = np.full(self.K + 1, -self.model.heel)
+        self.zmp_upper = np.full(self.K + 1, self.model.toe)
+        ax, az = physics.ankle_position(self.kin, self.q_ref)
+        self.ankle_ref = np.hstack([ax, az])
+        low = int(np.argmin(az[:, 0]))
+        if az[low, 0] < -GROUND_TOL:
+            raise InputError(f"{m.source}: snapshots: the interpolated swing ankle goes below the "
+                             f"ground (z = {az[low, 0] * 1000:.1f} mm at t = {self.t[low]:.3f} s)")
+        if m.band_kind == "normalized":
+            if m.height == "cm":
+                x, z = physics.mass_positions(self.kin, self.q_ref)
+                H = float(np.mean(physics.center_of_mass(x, z, self.w)[1]))
+            else:
+                H = self.model.H
+            self.height = H
+            self.scale = self.model.total_mass * H * m.V
+        else:
+            self.height = self.model.H
+            self.scale = 1.0
+        self.band_n = m.band                   # in reported units (h_n or kg m^2/s)
+        self.band = m.band * self.scale        # kg m^2/s on h_C,y
+        self.weights = np.ones(len(self.joints)) if weights is None else np.asarray(weights, float)
+        if self.weights.shape != (len(self.joints),) or not np.all(np.isfinite(self.weights)):
+            raise InputError(f"weights: expected {len(self.joints)} finite numbers")
+        self.smoothness = float(smoothness)
+
+    @property
+    def n(self) -> int:
+        return len(self.joints)
+
+    @property
+    def shape_key(self) -> tuple:
+        """What fixes the shape of a built solver: the model, K and the weights."""
+        return (repr(self.model.to_dict()), self.K, tuple(self.weights), self.smoothness)
+
+    def objective(self, q: np.ndarray) -> float:
+        """sum_k ||W(q^k - q_ref^k)||^2 + lambda sum_k ||(q^{k+1} - 2q^k + q^{k-1})/dt^2||^2, k = 1..K-1."""
+        dev = (q[1:-1] - self.q_ref[1:-1]) * self.weights
+        acc = (q[2:] - 2 * q[1:-1] + q[:-2]) / self.dt**2
+        return float(np.sum(dev**2) + self.smoothness * np.sum(acc**2))
+
+    def __repr__(self) -> str:
+        return (f"Problem(model={self.model.name!r}, motion={self.motion.name!r}, K={self.K}, "
+                f"dt={self.dt:g} s, n={self.n})")

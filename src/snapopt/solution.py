@@ -1,0 +1,203 @@
+"""Solution: the final trajectory, its evaluation and the solver's record; saving and loading."""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .atomic import atomic_write_text
+from .evaluate import evaluate
+from .problem import Problem
+
+SCHEMA = "snapopt.solution/1"
+STATUSES = ("converged", "max_iterations", "infeasible", "failed")
+
+
+@dataclass
+class Solution:
+    """A backend's answer, judged by the evaluator.
+
+    ``q`` [K+1, n] rad; ``status`` is the solver's ending (one of STATUSES); ``feasible`` is
+    the evaluator's verdict on ``q``, never the solver's claim. Times in s.
+    """
+
+    problem: Problem
+    solver: str
+    q: np.ndarray
+    status: str
+    iterations: int
+    solve_time_s: float
+    build_time_s: float = 0.0
+    history: list = field(default_factory=list)
+    info: dict = field(default_factory=dict)
+    message: str = ""
+    options: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.status not in STATUSES:
+            raise ValueError(f"unknown status {self.status!r}")
+        q = np.asarray(self.q, dtype=float)
+        if not np.all(np.isfinite(q)):
+            # No NaN ever reaches the output: keep the reference where the backend broke.
+            bad = np.argwhere(~np.isfinite(q))
+            self.message = (self.message + "; " if self.message else "") + (
+                f"non-finite joint angle from the solver at sample {bad[0][0]}, joint "
+                f"{self.problem.joints[bad[0][1]]}; the reference is reported instead")
+            self.status = "failed"
+            q = self.problem.q_ref.copy()
+        self.q = q
+        self.evaluation = evaluate(self.problem, self.q)
+        self.initial = evaluate(self.problem, self.problem.q_ref)
+
+    # ---- convenient views ----
+    @property
+    def feasible(self) -> bool:
+        """The evaluator's verdict on the final trajectory."""
+        return self.evaluation["feasible"]
+
+    @property
+    def metrics(self) -> dict:
+        return self.evaluation["metrics"]
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.problem.t
+
+    @property
+    def zmp(self) -> np.ndarray:
+        return self.evaluation["zmp"]
+
+    @property
+    def hn(self) -> np.ndarray:
+        return self.evaluation["hn"]
+
+    def summary(self) -> str:
+        m = self.metrics
+        return (f"{self.solver}: {self.status}, feasible={self.feasible}, {self.iterations} iterations, "
+                f"solve {self.solve_time_s * 1000:.1f} ms (build {self.build_time_s * 1000:.1f} ms); "
+                f"max ZMP violation {m['max_zmp_violation_m'] * 1000:.3f} mm, max momentum violation "
+                f"{m['max_momentum_violation']:.2e}, swing-ankle error "
+                f"{m['max_swing_ankle_error_m'] * 1000:.3f} mm, RMS deviation {m['rms_deviation_deg']:.2f} deg, "
+                f"objective {m['objective']:.5g}")
+
+    # ---- files ----
+    def to_json_dict(self) -> dict:
+        p, e = self.problem, self.evaluation
+        d = {
+            "schema": SCHEMA,
+            "solver": self.solver,
+            "status": self.status,
+            "feasible": self.feasible,
+            "message": self.message,
+            "iterations": int(self.iterations),
+            "solve_time_s": float(self.solve_time_s),
+            "build_time_s": float(self.build_time_s),
+            "sample_time": p.dt,
+            "units": {"time": "s", "q": "rad", "points": "m", "zmp": "m", "mass": "kg",
+                      "momentum.normalized": "1 (h_C,y / scale)" if p.motion.band_kind == "normalized"
+                      else "kg m^2/s (absolute band, scale = 1)",
+                      "momentum.h_cy": "kg m^2/s", "momentum.scale": "kg m^2/s"},
+            "time": p.t,
+            "joints": list(p.joints),
+            "q": self.q,
+            "q_ref": p.q_ref,
+            "model": p.model.to_dict(),
+            "motion": {"name": p.motion.name, "V": p.motion.V, "band": p.band_n,
+                       "band_kind": p.motion.band_kind, "height": p.motion.height,
+                       "H_used": p.height, "definition": p.motion.to_dict()},
+            "points": {"names": p.model.mass_names, "mass": p.w, "x": e["x"], "z": e["z"]},
+            "swing_ankle": {"x": e["ankle"][:, 0], "z": e["ankle"][:, 1],
+                            "x_ref": p.ankle_ref[:, 0], "z_ref": p.ankle_ref[:, 1]},
+            "zmp": _zmp_block(p, e),
+            "momentum": _momentum_block(p, e),
+            "initial": {"zmp": _zmp_block(p, self.initial), "momentum": _momentum_block(p, self.initial),
+                        "metrics": self.initial["metrics"]},
+            "history": self.history,
+            "metrics": self.metrics,
+            "info": self.info,
+            "options": self.options,
+        }
+        return _jsonable(d)
+
+    def save(self, directory) -> list[Path]:
+        """Write ``solution.json`` and ``trajectory.csv`` into ``directory`` (atomically)."""
+        out = Path(directory)
+        out.mkdir(parents=True, exist_ok=True)
+        text = json.dumps(self.to_json_dict(), indent=1, allow_nan=False)
+        paths = [atomic_write_text(out / "solution.json", text),
+                 atomic_write_text(out / "trajectory.csv", self.to_csv())]
+        return paths
+
+    def to_csv(self) -> str:
+        p, e = self.problem, self.evaluation
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(["t_s"] + [f"{j}_rad" for j in p.joints] + ["zmp_x_m", "zmp_lower_m", "zmp_upper_m",
+                   "h_n", "cm_x_m", "cm_z_m", "ankle_x_m", "ankle_z_m"])
+        for k in range(p.K + 1):
+            row = [p.t[k], *self.q[k], e["zmp"][k], p.zmp_lower[k], p.zmp_upper[k], e["hn"][k],
+                   e["cm"][k, 0], e["cm"][k, 1], e["ankle"][k, 0], e["ankle"][k, 1]]
+            w.writerow(["" if not math.isfinite(v) else repr(float(v)) for v in row])
+        return buf.getvalue()
+
+
+def _zmp_block(p: Problem, e: dict) -> dict:
+    return {"x": e["zmp"], "lower": p.zmp_lower, "upper": p.zmp_upper}
+
+
+def _momentum_block(p: Problem, e: dict) -> dict:
+    return {"normalized": e["hn"], "h_cy": e["h"], "band": p.band_n, "scale": p.scale}
+
+
+def _jsonable(o):
+    """numpy to lists; NaN and inf to null (never NaN in a file)."""
+    if isinstance(o, dict):
+        return {k: _jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_jsonable(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return _jsonable(o.tolist())
+    if isinstance(o, (np.floating, float)):
+        f = float(o)
+        return f if math.isfinite(f) else None
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, np.bool_):
+        return bool(o)
+    return o
+
+
+def load_solution(path) -> Solution:
+    """Read a saved ``solution.json`` (or its folder) back into a Solution, re-evaluated."""
+    from .errors import InputError
+    from .model import model_from_dict
+    from .motion import motion_from_dict
+
+    path = Path(path)
+    if path.is_dir():
+        path = path / "solution.json"
+    try:
+        d = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as e:
+        raise InputError(f"{path}: cannot read solution: {e}") from None
+    if not isinstance(d, dict) or d.get("schema") != SCHEMA:
+        raise InputError(f"{path}: schema: expected {SCHEMA!r}, got {d.get('schema') if isinstance(d, dict) else None!r}")
+    model = model_from_dict(d["model"], source=f"{path}:model")
+    mdef = dict(d["motion"]["definition"])
+    motion = motion_from_dict({k: v for k, v in _motion_file_dict(mdef).items()}, source=f"{path}:motion")
+    problem = Problem(model, motion, sample_time=d["sample_time"])
+    return Solution(problem=problem, solver=d["solver"], q=np.array(d["q"], dtype=float),
+                    status=d["status"], iterations=d["iterations"], solve_time_s=d["solve_time_s"],
+                    build_time_s=d.get("build_time_s", 0.0), history=d.get("history", []),
+                    info=d.get("info", {}), message=d.get("message", ""), options=d.get("options", {}))
+
+
+def _motion_file_dict(m: dict) -> dict:
+    out = {k: v for k, v in m.items() if v is not None and k not in ("band_kind", "band")}
+    out["band_absolute" if m.get("band_kind") == "absolute" else "band"] = m["band"]
+    return out

@@ -1,0 +1,1 @@
+"""Solver backends and the registry that maps names to them."""

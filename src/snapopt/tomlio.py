@@ -1,0 +1,46 @@
+"""Reading TOML files and resolving bundled names, with parse errors as InputError."""
+from __future__ import annotations
+
+import sys
+from importlib import resources
+from pathlib import Path
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+from .errors import InputError, did_you_mean
+
+
+def bundled_names(kind: str) -> list[str]:
+    """Names of the bundled files of ``kind`` ("models" or "motions")."""
+    folder = resources.files("snapopt") / "data" / kind
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def resolve(name_or_path: str | Path, kind: str) -> Path:
+    """A bundled name (``"walk"``) or a path to a TOML file."""
+    s = str(name_or_path)
+    p = Path(s)
+    if p.suffix == ".toml" or p.exists() or "/" in s or "\\" in s:
+        if not p.is_file():
+            raise InputError(f"{s}: file not found")
+        return p
+    names = bundled_names(kind)
+    if s not in names:
+        raise InputError(f"{s}: no bundled {kind[:-1]} of that name (bundled: {', '.join(names)})"
+                         f"{did_you_mean(s, names)}")
+    return Path(str(resources.files("snapopt") / "data" / kind / f"{s}.toml"))
+
+
+def read_toml(path: Path) -> dict:
+    """Parse a TOML file; a syntax error becomes a one-line InputError with the line number."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"{path}: cannot read file: {e}") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(f"{path}: TOML syntax error: {str(e).splitlines()[0]}") from None
