@@ -1,0 +1,247 @@
+"""The ``snapopt`` command: solve, list, check, plot, bench.
+
+Exit codes: 0 feasible; 3 the solver ended without a feasible trajectory (files still
+written); 2 bad input or usage (one line naming the file and field; nothing written);
+1 internal error; 130 interrupted (Ctrl-C), with no partial files.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from pathlib import Path
+
+from .errors import InputError
+
+EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_INFEASIBLE, EXIT_INTERRUPT = 0, 1, 2, 3, 130
+
+# CLI flag -> (option keyword, solvers that take it)
+SOLVER_FLAGS = {
+    "paper_exact": ("--paper-exact", ("iterative",)),
+    "warm_start": ("--warm-start", ("nlp",)),
+    "ipopt_options": ("--ipopt-option", ("nlp",)),
+    "osqp_options": ("--osqp-option", ("qp",)),
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2
+        raise InputError(f"{self.prog}: {message}")
+
+
+def _value(text: str):
+    low = text.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    return text
+
+
+def _kv(pairs, flag) -> dict:
+    out = {}
+    for item in pairs or []:
+        if "=" not in item:
+            raise InputError(f"{flag} {item!r}: expected KEY=VALUE")
+        k, v = item.split("=", 1)
+        out[k.strip()] = _value(v.strip())
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = _Parser(prog="snapopt", description="Balanced humanoid trajectories from posture snapshots.")
+    sub = ap.add_subparsers(dest="command", parser_class=_Parser)
+
+    s = sub.add_parser("solve", help="solve a model + motion and write the solution and figures")
+    s.add_argument("--solver", default="iterative", help="iterative (default), nlp or qp")
+    s.add_argument("--model", default="paper", help="bundled model name or a model TOML file")
+    s.add_argument("--motion", default=None,
+                   help="bundled motion name or a motion TOML file (default: the model's default_motion)")
+    s.add_argument("--sample-time", type=float, default=None, help="override the motion's sample_time [s]")
+    s.add_argument("--max-iter", type=int, default=None, help="iteration limit of the solver")
+    s.add_argument("--paper-exact", action="store_true",
+                   help="iterative: the paper's raw theta += J^+ dx (no swing-ankle task, no limits)")
+    s.add_argument("--warm-start", default=None, help="nlp: reference (default) or iterative")
+    s.add_argument("--ipopt-option", action="append", metavar="KEY=VALUE", help="nlp: an Ipopt option (repeatable)")
+    s.add_argument("--osqp-option", action="append", metavar="KEY=VALUE", help="qp: an OSQP setting (repeatable)")
+    s.add_argument("--out", default="snapopt-out", help="output folder (default ./snapopt-out)")
+    s.add_argument("--no-plots", action="store_true", help="write solution.json and trajectory.csv only")
+    s.add_argument("--animate", action="store_true", help="also write animation.gif")
+    s.add_argument("--show", action="store_true", help="open the figures in a window")
+    _verbosity(s)
+
+    sub.add_parser("list", help="list the bundled models and motions")
+
+    c = sub.add_parser("check", help="validate a model or motion file and say what it holds")
+    c.add_argument("file")
+    c.add_argument("--model", default=None, help="check a motion against this model (name or file)")
+
+    pl = sub.add_parser("plot", help="draw the figures again from a saved solution.json")
+    pl.add_argument("solution")
+    pl.add_argument("--out", default=None, help="output folder (default: the solution's folder)")
+    pl.add_argument("--animate", action="store_true")
+    pl.add_argument("--show", action="store_true")
+
+    from . import bench
+    bench.add_arguments(sub.add_parser("bench", help="compare solvers side by side"))
+    return ap
+
+
+def _verbosity(p):
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("-q", "--quiet", action="store_true", help="print errors only")
+    g.add_argument("-v", "--verbose", action="store_true", help="print the solver's own output")
+
+
+def prepare_out(path) -> Path:
+    """Create the output folder and prove it is writable (InputError otherwise)."""
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as e:
+        raise InputError(f"--out {out}: cannot write there: {e.strerror or e}") from None
+    return out
+
+
+def solver_options(args) -> dict:
+    """The keyword options for ``snapopt.solve`` from the command line, checked against the solver."""
+    from .solvers.registry import get_solver
+    get_solver(args.solver)
+    given = {"paper_exact": args.paper_exact or None, "warm_start": args.warm_start,
+             "ipopt_options": _kv(args.ipopt_option, "--ipopt-option") or None,
+             "osqp_options": _kv(args.osqp_option, "--osqp-option") or None}
+    opts = {}
+    for key, value in given.items():
+        if value is None:
+            continue
+        flag, solvers = SOLVER_FLAGS[key]
+        if args.solver not in solvers:
+            raise InputError(f"{flag}: applies to --solver {' or '.join(solvers)}, not {args.solver!r}")
+        opts[key] = value
+    if args.max_iter is not None:
+        if args.max_iter < 0:
+            raise InputError(f"--max-iter: must be >= 0, got {args.max_iter}")
+        opts["max_iter"] = args.max_iter
+    if args.verbose and args.solver != "iterative":
+        opts["verbose"] = True
+    return opts
+
+
+def load_problem(model_arg, motion_arg, sample_time=None):
+    from .model import load_model
+    from .problem import Problem
+    model = load_model(model_arg)
+    motion = motion_arg or model.default_motion or "walk"
+    return Problem(model, motion, sample_time=sample_time)
+
+
+def cmd_solve(args) -> int:
+    import snapopt
+    problem = load_problem(args.model, args.motion, args.sample_time)
+    opts = solver_options(args)
+    out = prepare_out(args.out)
+    sol = snapopt.solve(problem, solver=args.solver, **opts)
+    files = sol.save(out)
+    if not args.no_plots:
+        files += snapopt.plot.report(sol, out, animate=args.animate)
+    if not args.quiet:
+        print(sol.summary())
+        if sol.message:
+            print(f"note: {sol.message}")
+        print(f"wrote {', '.join(f.name for f in files)} to {out}")
+    if args.show and not args.no_plots:
+        snapopt.plot._show([f for f in files if f.suffix == ".png"])
+    return EXIT_OK if sol.feasible else EXIT_INFEASIBLE
+
+
+def cmd_list(args) -> int:
+    from .model import load_model
+    from .motion import load_motion
+    from .tomlio import bundled_names
+    print("models:")
+    for name in bundled_names("models"):
+        m = load_model(name)
+        print(f"  {name:10s} {m.n_joints} joints, {len(m.masses)} masses, {m.total_mass:g} kg, "
+              f"H {m.H:g} m; default motion {m.default_motion or '-'}")
+    print("motions:")
+    for name in bundled_names("motions"):
+        m = load_motion(name)
+        print(f"  {name:10s} {len(m.snapshots)} snapshots over {m.duration:g} s, dt {m.sample_time:g} s, "
+              f"V {m.V:g} m/s, band {m.band:g} ({m.band_kind}); for model {m.model or '-'}")
+    print("solvers:")
+    from .solvers.registry import available
+    print("  " + ", ".join(available()))
+    return EXIT_OK
+
+
+def cmd_check(args) -> int:
+    from .model import load_model, model_from_dict
+    from .motion import motion_from_dict
+    from .tomlio import read_toml
+    path = Path(args.file)
+    if not path.is_file():
+        raise InputError(f"{path}: file not found")
+    data = read_toml(path)
+    kind = "model" if "links" in data or "masses" in data else "motion"
+    try:
+        if kind == "model":
+            m = model_from_dict(data, source=str(path))
+            print(f"{path}: model {m.name!r}: {len(m.links)} links, {m.n_joints} joints "
+                  f"({', '.join(m.joints)}), {len(m.masses)} masses, {m.total_mass:g} kg, H {m.H:g} m, "
+                  f"foot [-{m.heel:g}, {m.toe:g}] m, swing ankle at the end of {m.swing_ankle!r}")
+        else:
+            mo = motion_from_dict(data, source=str(path))
+            model_arg = args.model or mo.model
+            msg = (f"{path}: motion {mo.name!r}: {len(mo.snapshots)} snapshots over {mo.duration:g} s, "
+                   f"dt {mo.sample_time:g} s, V {mo.V:g} m/s, band {mo.band:g} ({mo.band_kind}), "
+                   f"{mo.interpolation} interpolation")
+            if model_arg:
+                from .problem import Problem
+                p = Problem(load_model(model_arg), mo)
+                msg += f"; valid for model {p.model.name!r} (K = {p.K})"
+            print(msg)
+    except InputError as e:
+        for line in e.problems:
+            print(line, file=sys.stderr)
+        return EXIT_INPUT
+    return EXIT_OK
+
+
+def cmd_plot(args) -> int:
+    import snapopt
+    sol = snapopt.load_solution(args.solution)
+    src = Path(args.solution)
+    out = prepare_out(args.out or (src if src.is_dir() else src.parent))
+    files = snapopt.plot.report(sol, out, animate=args.animate, show=args.show)
+    print(f"wrote {', '.join(f.name for f in files)} to {out}")
+    return EXIT_OK
+
+
+def main(argv=None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        if args.command is None:
+            build_parser().print_help()
+            return EXIT_INPUT
+        if args.command == "bench":
+            from . import bench
+            return bench.run(args)
+        return {"solve": cmd_solve, "list": cmd_list, "check": cmd_check, "plot": cmd_plot}[args.command](args)
+    except InputError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        print("interrupted: stopped, no partial files written", file=sys.stderr)
+        return EXIT_INTERRUPT
+    except SystemExit as e:  # argparse --help
+        return int(e.code or 0)
+    except Exception as e:  # noqa: BLE001 - the one place that turns a bug into exit 1
+        if argv is None and "-v" in sys.argv or argv is not None and "-v" in argv:
+            raise
+        print(f"internal error: {type(e).__name__}: {e} (run with -v for the traceback)", file=sys.stderr)
+        return EXIT_INTERNAL
