@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError, Problems, did_you_mean
+from .errors import InputError, Problems, did_you_mean, kind
 from .tomlio import read_toml, resolve
 
 _MODEL_KEYS = ("name", "H", "foot", "links", "masses", "swing_ankle", "default_motion", "description")
@@ -164,30 +164,46 @@ def load_model(name_or_path: str | Path) -> Model:
 
 
 def model_from_dict(data: dict, source: str = "<dict>") -> Model:
-    """Validate a parsed model table; raise InputError listing every problem."""
+    """Validate a parsed model table; raise InputError listing every problem.
+
+    Every problem names ``source``, the field (``links[3].length``; indices count from 0 in
+    file order) and what is wrong. Validation goes on after a problem wherever the rest can
+    still be checked, so ``err.problems`` holds every problem found.
+    """
     pr = Problems(source)
     if not isinstance(data, dict):
-        raise InputError(f"{source}: expected a table at top level")
+        raise InputError(f"{source}: expected a table at top level, got {kind(data)}")
+    if "links" not in data and ("snapshots" in data or "duration" in data):
+        raise InputError(f"{source}: this looks like a motion file (it has snapshots/duration), "
+                         "not a model file")
     pr.unknown_keys(data, _MODEL_KEYS, "")
     name = pr.string(data, "name", "")
+    pr.string(data, "description", "", required=False)
     H = pr.number(data, "H", "", positive=True)
     default_motion = pr.string(data, "default_motion", "", required=False)
-    foot = data.get("foot")
+    foot = pr.table(data, "foot", "", what="[foot] with heel and toe (m from the ankle)")
     heel = toe = None
-    if not isinstance(foot, dict):
-        pr.add("foot", "missing required table [foot] with heel and toe" if foot is None
-               else f"expected a table, got {type(foot).__name__}")
-    else:
+    if foot is not None:
         pr.unknown_keys(foot, _FOOT_KEYS, "foot")
         heel = pr.number(foot, "heel", "foot")
         toe = pr.number(foot, "toe", "foot")
         if heel is not None and toe is not None and heel + toe <= 0:
-            pr.add("foot", f"heel + toe must be > 0 (the foot has no length), got {heel + toe:g}")
+            pr.add("foot", f"heel + toe must be > 0 (the foot has no length), got {heel:g} + {toe:g} "
+                   f"= {heel + toe:g}")
 
+    raw_links = pr.tables(data, "links")
+    if isinstance(data.get("links"), (list, tuple)) and not data["links"]:
+        pr.add("links", "need at least one link")
+    # every link name in the file and its parent, for the order and cycle checks
+    parent_of: dict = {}
+    for _, t in raw_links:
+        if isinstance(t.get("name"), str) and t["name"] not in parent_of:
+            parent_of[t["name"]] = t.get("parent")
     links: list[Link] = []
     seen_links: set[str] = set()
     seen_joints: set[str] = set()
-    for i, t in enumerate(pr.table_list(data, "links")):
+    cycles: set[frozenset] = set()
+    for i, t in raw_links:
         w = f"links[{i}]"
         pr.unknown_keys(t, _LINK_KEYS, w)
         lname = pr.string(t, "name", w)
@@ -196,49 +212,46 @@ def model_from_dict(data: dict, source: str = "<dict>") -> Model:
         length = pr.number(t, "length", w, positive=True)
         offset = pr.number(t, "offset", w, required=False, default=0.0)
         attach = _attach(pr, t, w)
-        lim = (-180.0, 180.0)
-        if "limits" in t:
-            if joint is None and "joint" not in t:
-                pr.add(f"{w}.limits", "limits given for a link without a joint")
-            v = t["limits"]
-            if (not isinstance(v, list) or len(v) != 2
-                    or any(isinstance(a, bool) or not isinstance(a, (int, float)) for a in v)):
-                pr.add(f"{w}.limits", f"expected [lo, hi] in degrees, got {v!r}")
-                lim = None
-            elif not all(math.isfinite(a) for a in v):
-                pr.add(f"{w}.limits", f"must be finite, got {v!r}")
-                lim = None
-            elif v[0] > v[1]:
-                pr.add(f"{w}.limits", f"lo > hi ({v[0]:g} > {v[1]:g})")
-                lim = None
-            else:
-                lim = (float(v[0]), float(v[1]))
+        lim = _limits(pr, t, w, jointed="joint" in t)
         if lname is not None:
-            if lname in seen_links:
+            if lname == "ground":
+                pr.add(f"{w}.name", "\"ground\" is reserved (it is the root links' parent)")
+            elif lname in seen_links:
                 pr.add(f"{w}.name", f"duplicate link name {lname!r}")
             seen_links.add(lname)
         if joint is not None:
             if joint in seen_joints:
                 pr.add(f"{w}.joint", f"duplicate joint name {joint!r}")
             seen_joints.add(joint)
-        if parent is not None and parent != "ground" and parent not in seen_links:
-            later = [x.get("name") for x in data["links"][i + 1:] if isinstance(x, dict)]
-            if parent == lname or parent in later:
-                pr.add(f"{w}.parent", f"parent {parent!r} is not listed before this link "
-                       "(list parents first; a cycle is not allowed)")
+        if parent is not None and parent != "ground" and (parent not in seen_links or parent == lname):
+            cycle = _cycle(lname, parent_of) if lname is not None else None
+            if cycle is not None:
+                if frozenset(cycle) not in cycles:
+                    cycles.add(frozenset(cycle))
+                    pr.add(f"{w}.parent", f"cycle in the link tree: {' -> '.join(cycle + [cycle[0]])} "
+                           "(every chain of parents must end at \"ground\")")
+            elif parent in parent_of:
+                pr.add(f"{w}.parent", f"parent {parent!r} is listed after this link "
+                       "(list every link after its parent)")
             else:
-                pr.add(f"{w}.parent", f"undefined parent {parent!r}"
-                       f"{did_you_mean(parent, sorted(seen_links | {'ground'}))}")
+                pr.add(f"{w}.parent", f"undefined parent {parent!r}: no link has that name"
+                       f"{did_you_mean(parent, sorted(set(parent_of) | {'ground'}))}")
         if None not in (lname, parent, length, offset, attach, lim):
             links.append(Link(lname, parent, joint, length, attach, math.radians(offset),
                               (math.radians(lim[0]), math.radians(lim[1]))))
-    roots = [l for l in links if l.parent == "ground"]
-    if links and len(roots) != 1:
-        pr.add("links", f"exactly one link must have parent = \"ground\" (the stance shank), found {len(roots)}")
+    roots = [i for i, t in raw_links if t.get("parent") == "ground"]
+    if raw_links and len(roots) != 1:
+        pr.add("links", "exactly one link must have parent = \"ground\" (the stance shank), "
+               f"found {len(roots)}" + (f" (links{roots})" if roots else ""))
+    if raw_links and not seen_joints:
+        pr.add("links", "no link has a joint: nothing to adapt")
 
     masses: list[PointMass] = []
     seen_masses: set[str] = set()
-    for i, t in enumerate(pr.table_list(data, "masses")):
+    raw_masses = pr.tables(data, "masses")
+    if isinstance(data.get("masses"), (list, tuple)) and not data["masses"]:
+        pr.add("masses", "need at least one point mass")
+    for i, t in raw_masses:
         w = f"masses[{i}]"
         pr.unknown_keys(t, _MASS_KEYS, w)
         mname = pr.string(t, "name", w)
@@ -246,25 +259,61 @@ def model_from_dict(data: dict, source: str = "<dict>") -> Model:
         at = pr.number(t, "at", w, required=False, default=0.5)
         mass = pr.number(t, "mass", w, positive=True)
         if at is not None and not 0.0 <= at <= 1.0:
-            pr.add(f"{w}.at", f"must lie in [0, 1] (a fraction of the link's length), got {at:g}")
+            pr.add(f"{w}.at", f"must lie in [0, 1] (a fraction of the link's length from its "
+                   f"proximal end), got {at:g}")
             at = None
         if mname is not None:
             if mname in seen_masses:
                 pr.add(f"{w}.name", f"duplicate mass name {mname!r}")
             seen_masses.add(mname)
-        if link is not None and link not in seen_links:
-            pr.add(f"{w}.link", f"undefined link {link!r}{did_you_mean(link, sorted(seen_links))}")
+        if link is not None and raw_links and link not in seen_links:
+            pr.add(f"{w}.link", f"undefined link {link!r}: no link has that name"
+                   f"{did_you_mean(link, sorted(seen_links))}")
         if None not in (mname, link, at, mass):
             masses.append(PointMass(mname, link, at, mass))
 
     swing = pr.string(data, "swing_ankle", "")
-    if swing is not None and seen_links and swing not in seen_links:
-        pr.add("swing_ankle", f"undefined link {swing!r}{did_you_mean(swing, sorted(seen_links))}")
-    if not seen_joints and "links" in data:
-        pr.add("links", "no link has a joint: nothing to adapt")
+    if swing is not None and raw_links and swing not in seen_links:
+        pr.add("swing_ankle", f"undefined link {swing!r}: no link has that name"
+               f"{did_you_mean(swing, sorted(seen_links))}")
     pr.raise_if_any()
     return Model(name=name, H=H, heel=heel, toe=toe, links=tuple(links), masses=tuple(masses),
                  swing_ankle=swing, default_motion=default_motion, source=source, raw=data)
+
+
+def _cycle(start: str, parent_of: dict) -> list[str] | None:
+    """The cycle through ``start`` when following parents leads back to it, else None."""
+    chain, seen = [start], {start}
+    cur = parent_of.get(start)
+    while isinstance(cur, str) and cur in parent_of:
+        if cur == start:
+            return chain
+        if cur in seen:   # a cycle further up that does not pass through start
+            return None
+        chain.append(cur)
+        seen.add(cur)
+        cur = parent_of[cur]
+    return None
+
+
+def _limits(pr: Problems, t: dict, w: str, jointed: bool):
+    """Joint limits [lo, hi] in degrees (default [-180, 180]); None after a problem."""
+    if "limits" not in t:
+        return (-180.0, 180.0)
+    if not jointed:
+        pr.add(f"{w}.limits", "limits given for a link without a joint (add joint = \"NAME\")")
+    v = t["limits"]
+    if not isinstance(v, (list, tuple)) or len(v) != 2:
+        pr.add(f"{w}.limits", f"expected [lo, hi] in degrees, got {kind(v)} {v!r}")
+        return None
+    lo = pr.value_number(v[0], f"{w}.limits[0]")
+    hi = pr.value_number(v[1], f"{w}.limits[1]")
+    if lo is None or hi is None:
+        return None
+    if lo > hi:
+        pr.add(f"{w}.limits", f"lo > hi ({lo:g} > {hi:g}): write [lo, hi] with lo <= hi")
+        return None
+    return (lo, hi)
 
 
 def _attach(pr: Problems, t: dict, w: str):
@@ -272,10 +321,12 @@ def _attach(pr: Problems, t: dict, w: str):
     if isinstance(v, str):
         if v in ("distal", "proximal"):
             return 1.0 if v == "distal" else 0.0
-        pr.add(f"{w}.attach", f"expected \"distal\", \"proximal\" or a fraction in [0, 1], got {v!r}")
+        pr.add(f"{w}.attach", f"expected \"distal\", \"proximal\" or a fraction in [0, 1], got {v!r}"
+               f"{did_you_mean(v, ('distal', 'proximal'))}")
         return None
     a = pr.number(t, "attach", w)
     if a is not None and not 0.0 <= a <= 1.0:
-        pr.add(f"{w}.attach", f"fraction must lie in [0, 1], got {a:g}")
+        pr.add(f"{w}.attach", f"fraction must lie in [0, 1] (0 = the parent's proximal end, "
+               f"1 = its distal end), got {a:g}")
         return None
     return a

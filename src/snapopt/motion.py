@@ -47,12 +47,15 @@ class Motion:
     raw: dict = field(default_factory=dict, repr=False, compare=False)
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "model": self.model, "duration": self.duration,
-                "sample_time": self.sample_time, "V": self.V, "band": self.band,
-                "band_kind": self.band_kind, "height": self.height,
-                "interpolation": self.interpolation,
-                "snapshots": [{"t": s.t, "angles": {k: math.degrees(v) for k, v in s.angles.items()}}
-                              for s in self.snapshots]}
+        """The motion as a motion-file table (angles in degrees); ``motion_from_dict`` reads it back."""
+        d = {"name": self.name, "duration": self.duration, "sample_time": self.sample_time,
+             "V": self.V, "height": self.height, "interpolation": self.interpolation,
+             "band_absolute" if self.band_kind == "absolute" else "band": self.band,
+             "snapshots": [{"t": s.t, "angles": {k: math.degrees(v) for k, v in s.angles.items()}}
+                           for s in self.snapshots]}
+        if self.model:
+            d["model"] = self.model
+        return d
 
     def check_against(self, model) -> None:
         """Check that the snapshots name exactly the model's joints, inside their limits."""

@@ -111,8 +111,8 @@ def jacobians(kin, q, rows):
     phi = link_directions(kin, q)
     lc = np.cos(phi) * kin.lengths
     ls = np.sin(phi) * kin.lengths
-    Jx = np.einsum("pl,kl,lj->kpj", rows, lc, kin.C)
-    Jz = -np.einsum("pl,kl,lj->kpj", rows, ls, kin.C)
+    Jx = (rows[None, :, :] * lc[:, None, :]) @ kin.C
+    Jz = -(rows[None, :, :] * ls[:, None, :]) @ kin.C
     return Jx, Jz
 
 

@@ -188,16 +188,9 @@ def load_solution(path) -> Solution:
     if not isinstance(d, dict) or d.get("schema") != SCHEMA:
         raise InputError(f"{path}: schema: expected {SCHEMA!r}, got {d.get('schema') if isinstance(d, dict) else None!r}")
     model = model_from_dict(d["model"], source=f"{path}:model")
-    mdef = dict(d["motion"]["definition"])
-    motion = motion_from_dict({k: v for k, v in _motion_file_dict(mdef).items()}, source=f"{path}:motion")
+    motion = motion_from_dict(d["motion"]["definition"], source=f"{path}:motion")
     problem = Problem(model, motion, sample_time=d["sample_time"])
     return Solution(problem=problem, solver=d["solver"], q=np.array(d["q"], dtype=float),
                     status=d["status"], iterations=d["iterations"], solve_time_s=d["solve_time_s"],
                     build_time_s=d.get("build_time_s", 0.0), history=d.get("history", []),
                     info=d.get("info", {}), message=d.get("message", ""), options=d.get("options", {}))
-
-
-def _motion_file_dict(m: dict) -> dict:
-    out = {k: v for k, v in m.items() if v is not None and k not in ("band_kind", "band")}
-    out["band_absolute" if m.get("band_kind") == "absolute" else "band"] = m["band"]
-    return out

@@ -24,6 +24,8 @@ def resolve(name_or_path: str | Path, kind: str) -> Path:
     s = str(name_or_path)
     p = Path(s)
     if p.suffix == ".toml" or p.exists() or "/" in s or "\\" in s:
+        if p.is_dir():
+            raise InputError(f"{s}: is a folder, not a {kind[:-1]} file")
         if not p.is_file():
             raise InputError(f"{s}: file not found")
         return p
@@ -38,8 +40,10 @@ def read_toml(path: Path) -> dict:
     """Parse a TOML file; a syntax error becomes a one-line InputError with the line number."""
     try:
         text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as e:
-        raise InputError(f"{path}: cannot read file: {e}") from None
+    except UnicodeDecodeError as e:
+        raise InputError(f"{path}: cannot read file: not UTF-8 text ({e.reason} at byte {e.start})") from None
+    except OSError as e:
+        raise InputError(f"{path}: cannot read file: {e.strerror or e}") from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

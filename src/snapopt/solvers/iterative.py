@@ -116,13 +116,14 @@ def _joint_step(p: Problem, q, dx, paper_exact: bool):
     qi = q[1:-1]
     J = physics.mass_jacobian_x(p.kin, qi)               # [K-1, N, n]
     if paper_exact:
-        return np.einsum("knN,kN->kn", np.linalg.pinv(J), dx)
+        return (np.linalg.pinv(J) @ dx[..., None])[..., 0]
     n = p.n
     Ja = physics.ankle_jacobian(p.kin, qi)              # [K-1, 2, n]
     ax, az = physics.ankle_position(p.kin, qi)
     ea = p.ankle_ref[1:-1] - np.hstack([ax, az])
-    H = np.einsum("kNi,kNj->kij", J, J) + 1e-9 * np.eye(n)
-    g = np.einsum("kNi,kN->ki", J, dx)
+    Jt = np.transpose(J, (0, 2, 1))
+    H = Jt @ J + 1e-9 * np.eye(n)
+    g = (Jt @ dx[..., None])[..., 0]
     free = np.ones_like(qi, dtype=bool)
     target = np.zeros_like(qi)
     for _ in range(3):
@@ -133,8 +134,9 @@ def _joint_step(p: Problem, q, dx, paper_exact: bool):
         idx = np.arange(n)
         KKT[:, idx, idx] += np.where(free, 0.0, 1.0)
         fixed = ~free
-        rhs_top = np.where(free, g - np.einsum("kij,kj->ki", H, np.where(fixed, target, 0.0)), target)
-        rhs_bot = ea - np.einsum("kaj,kj->ka", Ja, np.where(fixed, target, 0.0))
+        tfix = np.where(fixed, target, 0.0)[..., None]
+        rhs_top = np.where(free, g - (H @ tfix)[..., 0], target)
+        rhs_bot = ea - (Ja @ tfix)[..., 0]
         sol = np.linalg.solve(KKT, np.concatenate([rhs_top, rhs_bot], axis=1)[..., None])[..., 0]
         step = sol[:, :n]
         new = qi + step
