@@ -33,6 +33,7 @@ def evaluate(problem: Problem, q: np.ndarray) -> dict:
     inner = slice(1, K)
     zmp_v = np.maximum.reduce([p.zmp_lower[inner] - zmp[inner], zmp[inner] - p.zmp_upper[inner],
                                np.zeros(K - 1)])
+    zmp_v = np.where(fz[inner] > 0, zmp_v, unloaded_violation(p, fz[inner], fz[inner] * zmp[inner]))
     mom_v = np.maximum(np.abs(hn[inner]) - p.band_n, 0.0)
     ankle_err = np.linalg.norm(ankle - p.ankle_ref, axis=1)
     lim_v = np.maximum.reduce([p.limits[:, 0] - q, q - p.limits[:, 1], np.zeros_like(q)])
@@ -48,6 +49,7 @@ def evaluate(problem: Problem, q: np.ndarray) -> dict:
         "objective": p.objective(q) if np.all(np.isfinite(q)) else math.inf,
         "rms_joint_acceleration_rad_s2": float(np.sqrt(np.mean(acc**2))),
         "max_abs_momentum": _max(np.abs(hn[inner])),
+        "min_normal_force_N": float(np.min(fz[inner])) if np.all(np.isfinite(fz[inner])) else -math.inf,
     }
     feasible = (finite and metrics["max_zmp_violation_m"] <= ZMP_TOL
                 and metrics["max_momentum_violation"] <= MOMENTUM_TOL
@@ -56,6 +58,17 @@ def evaluate(problem: Problem, q: np.ndarray) -> dict:
     return {"q": q, "x": x, "z": z, "ankle": ankle, "zmp": zmp, "fz": fz, "h": h, "hn": hn,
             "cm": np.hstack([xc, zc]), "zmp_violation": zmp_v, "momentum_violation": mom_v,
             "metrics": metrics, "finite": finite, "feasible": bool(feasible)}
+
+
+def unloaded_violation(p: Problem, Fz, minus_My):
+    """ZMP violation [m] where F_z <= 0 (the foot is pulled, the ZMP ratio means nothing).
+
+    The moment-form violation of eqs. (4)-(6), max(lo F_z + M_y, -M_y - hi F_z), divided by
+    the static weight M g: positive whenever F_z < 0, since then hi F_z < lo F_z.
+    """
+    lo, hi = p.zmp_lower[1:-1], p.zmp_upper[1:-1]
+    v = np.maximum(lo * Fz - minus_My, minus_My - hi * Fz) / (p.w.sum() * physics.G)
+    return np.maximum(v, 1e-3)
 
 
 def _max(a) -> float:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 from scipy.interpolate import CubicSpline, PchipInterpolator, make_interp_spline
@@ -16,6 +17,10 @@ MOMENTUM_TOL = 1e-4  # in the band's units (h_n for a normalised band)
 ANKLE_TOL = 1e-3     # m, swing-ankle path
 GROUND_TOL = 1e-3    # m, how far below z = 0 the reference swing ankle may dip
 SMOOTHNESS = 1e-6    # s^4, default lambda of the objective
+
+
+class GroundWarning(UserWarning):
+    """The reference swing ankle dips below the ground (z < 0) by more than GROUND_TOL."""
 
 
 def interpolate(motion: Motion, joints: list[str], t: np.ndarray) -> np.ndarray:
@@ -65,10 +70,15 @@ class Problem:
         self.zmp_upper = np.full(self.K + 1, self.model.toe)
         ax, az = physics.ankle_position(self.kin, self.q_ref)
         self.ankle_ref = np.hstack([ax, az])
+        self.warnings: list[str] = []
         low = int(np.argmin(az[:, 0]))
         if az[low, 0] < -GROUND_TOL:
-            raise InputError(f"{m.source}: snapshots: the interpolated swing ankle goes below the "
-                             f"ground (z = {az[low, 0] * 1000:.1f} mm at t = {self.t[low]:.3f} s)")
+            # A warning, not an error (docs/formats.md): the path is still a valid task, and
+            # perturbed motions (bench families) must stay solvable.
+            msg = (f"{m.source}: snapshots: the interpolated swing ankle goes below the ground "
+                   f"(z = {az[low, 0] * 1000:.1f} mm at t = {self.t[low]:.3f} s)")
+            self.warnings.append(msg)
+            warnings.warn(msg, GroundWarning, stacklevel=2)
         if m.band_kind == "normalized":
             if m.height == "cm":
                 x, z = physics.mass_positions(self.kin, self.q_ref)

@@ -53,6 +53,15 @@ class Solution:
         self.q = q
         self.evaluation = evaluate(self.problem, self.q)
         self.initial = evaluate(self.problem, self.problem.q_ref)
+        fz = self.evaluation["fz"][1:-1]
+        if self.status == "converged" and np.any(fz <= 0):
+            # A "converged" answer whose ZMP is meaningless (the foot would have to pull on
+            # the ground) is not an answer: say so rather than claim convergence.
+            k = int(np.argmax(fz <= 0)) + 1
+            self.message = (self.message + "; " if self.message else "") + (
+                f"the solver reports convergence but the vertical ground force F_z = {fz[k - 1]:.3g} N "
+                f"<= 0 at sample {k} (t = {self.problem.t[k]:.3f} s): the stance foot would leave the ground")
+            self.status = "failed"
 
     # ---- convenient views ----
     @property
@@ -94,6 +103,7 @@ class Solution:
             "status": self.status,
             "feasible": self.feasible,
             "message": self.message,
+            "warnings": list(getattr(p, "warnings", [])),
             "iterations": int(self.iterations),
             "solve_time_s": float(self.solve_time_s),
             "build_time_s": float(self.build_time_s),

@@ -1,28 +1,54 @@
 """The paper's iterative projection scheme (§3), with the corrections of PAPER_NOTES.md.
 
-Each iteration: balance adaptation (eqs. 12-24), then momentum adaptation (eqs. 25-41).
-The A_i systems of all masses are solved together as one banded system
-(scipy.linalg.solve_banded) and the per-sample least-squares maps J^dagger are batched.
+Each iteration: balance adaptation (eqs. 12-24), then momentum adaptation (eqs. 25-41),
+each followed by the joint update theta += J^dagger dx (eqs. 24, 41).
+
+- Balance: delta u = alpha w (M_b - w^T u)/(w^T w) (eq. 18, corrected), then the
+  tridiagonal A_i of every mass (eq. 22 with corrected eq. 20) solved together as one
+  banded system (scipy.linalg.solve_banded).
+- Momentum, ``momentum_step="paper"``: eqs. (34)-(40) as written: h_O is projected along w
+  into [r_C x p_C ± b] and the bidiagonal A_i of eq. (39) is solved.  Along w every mass
+  moves in proportion to its mass, which is nearly a translation: on the bundled models it
+  changes h_C by only a few per cent of the intended amount, and the scheme stalls or drifts.
+- Momentum, ``momentum_step="smooth"`` (default): the same projection applied to h_C
+  itself (gap = ±b - h_C, times alpha), realised by the cheapest delta x in the norm
+  sum_i m_i (||dx_i||^2 + mu ||D2 dx_i||^2) (``smoothing`` = mu): a smooth correction close to a
+  rotation about the CM. One small dense solve per iteration (see _momentum_dx_smooth).
+- Joint update: per-sample least squares, batched. By default it keeps the swing ankle on
+  its reference path (an equality task that also corrects drift), freezes joints at their
+  limits, and penalises the side-effect motion of the masses in z with ``vertical_weight``
+  (the paper's J is the x-Jacobian only; vertical jerks make F_z negative on small robots).
+  ``paper_exact=True`` runs the raw theta += J_x^dagger dx instead.
+- alpha (default 0.8) and the margins (targets 1 mm inside the ZMP bounds, 5 % inside
+  the band) make the loop stop cleanly inside the tolerances; a step larger than
+  ``max_step_rad`` is scaled down; growing violation for ``diverge_window`` iterations, or a
+  step that explodes, ends with status "failed".
 """
 from __future__ import annotations
 
 import time
+from functools import lru_cache
 
 import numpy as np
-from scipy.linalg import solve_banded
+from scipy.linalg import solve_banded, solveh_banded
 
 from .. import physics
+from ..errors import InputError
+from ..evaluate import unloaded_violation
 from ..problem import MOMENTUM_TOL, ZMP_TOL, Problem
 from ..solution import Solution
 
-DEFAULTS = dict(alpha=0.8, momentum_step="minnorm", max_iter=100, paper_exact=False, zmp_margin=1e-3, momentum_margin=0.05,
-                diverge_window=8, max_step_rad=0.5)
+DEFAULTS = dict(alpha=0.8, max_iter=100, paper_exact=False, momentum_step="smooth", smoothing=10.0,
+                vertical_weight=3.0, zmp_margin=1e-3, momentum_margin=0.05, diverge_window=8,
+                max_step_rad=0.2)
+EXPLODE = 50.0  # a step over EXPLODE * max_step_rad means the linear systems blew up
 
 
 def _violations(p: Problem, x, z):
     zmp, Fz, mMy = physics.zmp_trajectory(x, z, p.w, p.dt)
     h = physics.momentum_trajectory(x, z, p.w, p.dt)
     zv = np.maximum(np.maximum(p.zmp_lower[1:-1] - zmp, zmp - p.zmp_upper[1:-1]), 0.0)
+    zv = np.where(Fz > 0, zv, unloaded_violation(p, Fz, mMy))
     hv = np.maximum(np.abs(h / p.scale) - p.band_n, 0.0)
     return zv, hv, Fz, mMy, h
 
@@ -77,13 +103,32 @@ def _momentum_dx(p: Problem, x, z, h, alpha, margin):
     return dx.reshape(len(w), m).T
 
 
-def _momentum_dx_minnorm(p: Problem, x, z, h, alpha, margin):
-    """delta x of least norm that moves h_C,y by the projected gap (eq. 36 on h_C directly).
+@lru_cache(maxsize=16)
+def _smoothing_inverse(m: int, mu: float) -> np.ndarray:
+    """(I + mu D2^T D2)^-1, D2 the second difference with zero ends, padded with a zero row/column.
 
-    h_C^k is linear in the x^k, x^{k+1} of every mass (z held): its Jacobian G is
-    block-bidiagonal, so G G^T is tridiagonal and one banded solve gives delta x = G^T lam.
+    R0 is pentadiagonal and symmetric positive definite: one banded solve (solveh_banded).
     """
-    w, dt = p.w, p.dt
+    R0 = np.zeros((3, m))                       # upper banded form
+    R0[2] = 1.0 + 6.0 * mu
+    R0[2, [0, -1]] = 1.0 + 5.0 * mu
+    R0[1, 1:] = -4.0 * mu
+    R0[0, 2:] = mu
+    P = np.zeros((m + 1, m + 1))
+    P[:m, :m] = solveh_banded(R0, np.eye(m), check_finite=False)
+    P.setflags(write=False)
+    return P
+
+
+def _momentum_dx_smooth(p: Problem, x, z, h, alpha, margin, mu):
+    """delta x that moves h_C,y by the projected gap (eq. 36 on h_C) at least cost.
+
+    The cost is sum_i m_i (||dx_i||^2 + mu ||D2 dx_i||^2), D2 the second difference over the
+    samples (dx = 0 at the fixed ends): a mass-weighted, smooth correction, close to a
+    rotation about the CM. h_C^k is linear in x^k, x^{k+1} (z held), so G is sparse and the
+    KKT system [R G^T; G 0] is solved as one sparse system.
+    """
+    w, dt, m, N = p.w, p.dt, p.K - 1, len(p.w)
     xd = (x[2:] - x[1:-1]) / dt
     zd = (z[2:] - z[1:-1]) / dt
     zi = z[1:-1]
@@ -95,26 +140,25 @@ def _momentum_dx_minnorm(p: Problem, x, z, h, alpha, margin):
     gap = np.where(h > b, b - h, np.where(h < -b, -b - h, 0.0)) * alpha
     D = D.copy()
     D[-1] = 0.0                                 # x^K is fixed
-    diag = np.sum(C * C, axis=1) + np.sum(D * D, axis=1)
-    off = np.sum(D[:-1] * C[1:], axis=1)
-    ab = np.zeros((3, len(diag)))
-    ab[0, 1:] = off
-    ab[1] = diag
-    ab[2, :-1] = off
-    lam = solve_banded((1, 1), ab, gap, check_finite=False)
-    dx = C * lam[:, None]
-    dx[1:] += D[:-1] * lam[:-1, None]
-    return dx
+    wt = w / w.mean()
+    # dx_i = R0^-1 G_i^T lam / wt_i with S lam = gap, S = sum_i G_i R0^-1 G_i^T / wt_i.
+    # G_i = diag(C_i) + superdiag(D_i), so S and dx need only the (shifted) R0^-1.
+    P = _smoothing_inverse(m, float(mu))
+    R00, R01, R10, R11 = P[:m, :m], P[:m, 1:], P[1:, :m], P[1:, 1:]
+    Cw, Dw = C / wt, D / wt
+    S = R00 * (Cw @ C.T) + R01 * (Cw @ D.T) + R10 * (Dw @ C.T) + R11 * (Dw @ D.T)
+    lam = np.linalg.solve(S, gap)
+    return (R00 @ (Cw * lam[:, None]) + R01 @ (Dw * lam[:, None]))
 
 
-def _joint_step(p: Problem, q, dx, paper_exact: bool):
+def _joint_step(p: Problem, q, dx, paper_exact: bool, vertical_weight: float = 0.0):
     """delta theta = J^dagger delta x per sample (eqs. 24, 41), batched.
 
     By default the step keeps the swing ankle on its reference path (a task whose error is
     corrected too) and the joints inside their limits (active joints are frozen at the limit).
     """
     qi = q[1:-1]
-    J = physics.mass_jacobian_x(p.kin, qi)               # [K-1, N, n]
+    J, Jz = physics.jacobians(p.kin, qi, p.kin.B)        # [K-1, N, n] each
     if paper_exact:
         return (np.linalg.pinv(J) @ dx[..., None])[..., 0]
     n = p.n
@@ -123,6 +167,8 @@ def _joint_step(p: Problem, q, dx, paper_exact: bool):
     ea = p.ankle_ref[1:-1] - np.hstack([ax, az])
     Jt = np.transpose(J, (0, 2, 1))
     H = Jt @ J + 1e-9 * np.eye(n)
+    if vertical_weight:
+        H = H + vertical_weight**2 * (np.transpose(Jz, (0, 2, 1)) @ Jz)
     g = (Jt @ dx[..., None])[..., 0]
     free = np.ones_like(qi, dtype=bool)
     target = np.zeros_like(qi)
@@ -133,6 +179,7 @@ def _joint_step(p: Problem, q, dx, paper_exact: bool):
         KKT[:, n:, :n] = np.where(free[:, None, :], Ja, 0.0)
         idx = np.arange(n)
         KKT[:, idx, idx] += np.where(free, 0.0, 1.0)
+        KKT[:, n:, n:] = -1e-10 * np.eye(2)  # keeps the system regular if frozen joints cost ankle rank
         fixed = ~free
         tfix = np.where(fixed, target, 0.0)[..., None]
         rhs_top = np.where(free, g - (H @ tfix)[..., 0], target)
@@ -148,18 +195,40 @@ def _joint_step(p: Problem, q, dx, paper_exact: bool):
     return step
 
 
-def solve(problem: Problem, alpha=None, max_iter=None, paper_exact=None, zmp_margin=None,
-          momentum_margin=None, momentum_step=None, callback=None, q0=None, **unknown) -> Solution:
-    """Run the iterative scheme from the reference (or ``q0``). Returns a Solution."""
+def _bounded(step, limit):
+    """Scale a joint step down to ``limit`` rad at most; report one that is non-finite or absurd."""
+    size = float(np.max(np.abs(step))) if step.size else 0.0
+    if not np.isfinite(size) or size > EXPLODE * limit:
+        return step, f"max |delta theta| = {size:.3g} rad"
+    if size > limit:
+        step = step * (limit / size)
+    return step, ""
+
+
+def _options(given: dict) -> dict:
+    unknown = sorted(set(given) - set(DEFAULTS))
     if unknown:
-        from ..errors import InputError
-        raise InputError(f"iterative: unknown option(s) {', '.join(sorted(unknown))}; "
+        raise InputError(f"iterative: unknown option(s) {', '.join(unknown)}; "
                          f"options are {', '.join(sorted(DEFAULTS))}")
     o = dict(DEFAULTS)
-    for k, v in dict(alpha=alpha, max_iter=max_iter, paper_exact=paper_exact, zmp_margin=zmp_margin,
-                     momentum_margin=momentum_margin, momentum_step=momentum_step).items():
-        if v is not None:
-            o[k] = v
+    o.update({k: v for k, v in given.items() if v is not None})
+    for k, v in o.items():
+        if k == "momentum_step":
+            if v not in ("smooth", "paper"):
+                raise InputError(f"iterative: momentum_step must be 'smooth' or 'paper', got {v!r}")
+        elif k == "paper_exact":
+            o[k] = bool(v)
+        elif isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
+            raise InputError(f"iterative: option {k} must be a finite number >= 0, got {v!r}")
+    if o["alpha"] <= 0:
+        raise InputError(f"iterative: option alpha must be > 0, got {o['alpha']!r}")
+    o["max_iter"] = int(o["max_iter"])
+    return o
+
+
+def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
+    """Run the iterative scheme from the reference (or ``q0`` [K+1, n]); options in DEFAULTS."""
+    o = _options(options)
     p = problem
     t0 = time.perf_counter()
     q = (p.q_ref if q0 is None else np.asarray(q0, float)).copy()
@@ -167,10 +236,12 @@ def solve(problem: Problem, alpha=None, max_iter=None, paper_exact=None, zmp_mar
     best = np.inf
     worse = 0
     it = 0
+    alpha = o["alpha"]
     while True:
         x, z = physics.mass_positions(p.kin, q)
         zv, hv, Fz, mMy, h = _violations(p, x, z)
         zmax, hmax = float(zv.max()), float(hv.max())
+        score = zmax / max(p.model.toe + p.model.heel, 1e-9) + hmax / max(p.band_n, 1e-12)
         history.append({"iteration": it, "max_zmp_violation_m": zmax, "max_momentum_violation": hmax,
                         "objective": p.objective(q)})
         if callback is not None:
@@ -181,7 +252,6 @@ def solve(problem: Problem, alpha=None, max_iter=None, paper_exact=None, zmp_mar
         if zmax <= ZMP_TOL and hmax <= MOMENTUM_TOL:
             status = "converged"
             break
-        score = zmax / max(p.model.toe + p.model.heel, 1e-9) + hmax / max(p.band_n, 1e-12)
         if score < best * (1 - 1e-3):
             best, worse = score, 0
         else:
@@ -193,20 +263,23 @@ def solve(problem: Problem, alpha=None, max_iter=None, paper_exact=None, zmp_mar
             break
         it += 1
         # balance adaptation (eqs. 12-24)
-        dx = _balance_dx(p, x, z, Fz, mMy, o["alpha"], o["zmp_margin"])
-        step = _joint_step(p, q, dx, o["paper_exact"])
+        dx = _balance_dx(p, x, z, Fz, mMy, alpha, o["zmp_margin"])
+        step, bad = _bounded(_joint_step(p, q, dx, o["paper_exact"], o["vertical_weight"]), o["max_step_rad"])
+        if bad:
+            status, message = "failed", f"balance step exploded at iteration {it} ({bad})"
+            break
         # momentum adaptation (eqs. 25-41), from the updated positions
         q1 = q.copy()
         q1[1:-1] += step
         x, z = physics.mass_positions(p.kin, q1)
         h = physics.momentum_trajectory(x, z, p.w, p.dt)
-        mdx = _momentum_dx_minnorm if o["momentum_step"] == "minnorm" else _momentum_dx
-        dx = mdx(p, x, z, h, o["alpha"], o["momentum_margin"])
-        step2 = _joint_step(p, q1, dx, o["paper_exact"])
-        total = step + step2
-        if not np.all(np.isfinite(total)) or np.max(np.abs(total)) > o["max_step_rad"]:
-            status = "failed"
-            message = f"step exploded at iteration {it} (max |delta theta| = {np.max(np.abs(total)):.3g} rad)"
+        if o["momentum_step"] == "paper":
+            dx = _momentum_dx(p, x, z, h, alpha, o["momentum_margin"])
+        else:
+            dx = _momentum_dx_smooth(p, x, z, h, alpha, o["momentum_margin"], o["smoothing"])
+        step2, bad = _bounded(_joint_step(p, q1, dx, o["paper_exact"], o["vertical_weight"]), o["max_step_rad"])
+        if bad:
+            status, message = "failed", f"momentum step exploded at iteration {it} ({bad})"
             break
         q1[1:-1] += step2
         if not o["paper_exact"]:
@@ -215,5 +288,4 @@ def solve(problem: Problem, alpha=None, max_iter=None, paper_exact=None, zmp_mar
     elapsed = time.perf_counter() - t0
     return Solution(problem=p, solver="iterative", q=q, status=status, iterations=it,
                     solve_time_s=elapsed, history=history, message=message,
-                    options={k: o[k] for k in ("alpha", "max_iter", "paper_exact", "zmp_margin",
-                                               "momentum_margin", "momentum_step")})
+                    options=o)

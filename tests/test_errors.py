@@ -1,0 +1,474 @@
+"""Bad input: one test per case, asserting on the message; the CLI over tests/data/bad/.
+
+Every broken file in tests/data/bad/ must appear in CASES (and the other way round). A
+case's message must name the file, the field and the problem, and the library raises
+snapopt.InputError with the very message the CLI prints after "error: ".
+
+``python tests/test_errors.py`` rewrites the table of docs/errors.md from the real messages.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import snapopt
+from snapopt import InputError
+from snapopt.cli import main
+from snapopt.errors import Problems, did_you_mean
+from snapopt.model import model_from_dict
+from snapopt.motion import motion_from_dict
+
+ROOT = Path(__file__).resolve().parents[1]
+BAD = ROOT / "tests" / "data" / "bad"
+DOC = ROOT / "docs" / "errors.md"
+DATA = Path(snapopt.__file__).parent / "data"
+
+# file -> (field named in the message, words the message must contain)
+CASES = {
+    # TOML that does not parse: the parser's line number
+    "model_toml_syntax.toml": ("", ["TOML syntax error", "line 23"]),
+    "motion_toml_syntax.toml": ("", ["TOML syntax error", "line 24"]),
+    # a missing required field
+    "model_missing_field.toml": ("links[1].length", ["missing required field"]),
+    "model_missing_foot.toml": ("foot", ["missing required table", "heel and toe"]),
+    "motion_missing_duration.toml": ("duration", ["missing required field"]),
+    # a field of the wrong type
+    "model_wrong_type_length.toml": ("links[2].length", ["expected a number", "string", "'0.4032'"]),
+    "model_wrong_type_limits.toml": ("links[2].limits", ["expected [lo, hi]", "string 'wide'"]),
+    "model_wrong_type_foot.toml": ("foot", ["expected a table", "float 0.21"]),
+    "model_wrong_type_name.toml": ("masses[0].name", ["expected a string", "integer 1"]),
+    "model_wrong_type_H.toml": ("H", ["expected a number", "boolean true"]),
+    "motion_wrong_type_t.toml": ("snapshots[1].t", ["expected a number", "string '0.5'"]),
+    "motion_wrong_type_angle.toml": ("snapshots[1].angles.hip_st", ["expected a number", "array"]),
+    "motion_wrong_type_snapshots.toml": ("snapshots", ["expected an array of tables", "[[snapshots]]", "got table"]),
+    # an unknown key, with "did you mean"
+    "model_unknown_key.toml": ("links[2].lenght", ["unknown key", "did you mean 'length'?"]),
+    "model_unknown_key_top.toml": ("swing_ancle", ["unknown key", "did you mean 'swing_ankle'?"]),
+    "motion_unknown_key.toml": ("sample_tme", ["unknown key", "did you mean 'sample_time'?"]),
+    "motion_bad_interpolation.toml": ("interpolation", ["must be one of cubic, pchip, linear", "did you mean 'cubic'?"]),
+    # NaN or infinite numbers (TOML has nan and inf literals)
+    "model_nan_length.toml": ("links[2].length", ["must be a finite number", "nan"]),
+    "model_inf_mass.toml": ("masses[1].mass", ["must be a finite number", "inf"]),
+    "model_nan_limit.toml": ("links[2].limits[1]", ["must be a finite number", "nan"]),
+    "motion_nan_angle.toml": ("snapshots[1].angles.hip_st", ["must be a finite number", "nan"]),
+    "motion_inf_duration.toml": ("duration", ["must be a finite number", "inf"]),
+    # a zero or negative length or mass
+    "model_zero_length.toml": ("links[2].length", ["must be > 0", "got 0"]),
+    "model_negative_length.toml": ("links[2].length", ["must be > 0", "got -0.4032"]),
+    "model_zero_mass.toml": ("masses[1].mass", ["must be > 0", "got 0"]),
+    "model_negative_mass.toml": ("masses[1].mass", ["must be > 0", "got -18.28"]),
+    "model_negative_H.toml": ("H", ["must be > 0", "got -1.4"]),
+    "model_no_masses.toml": ("masses", ["need at least one point mass"]),
+    # duplicate link, joint or mass names
+    "model_duplicate_link.toml": ("links[3].name", ["duplicate link name 'trunk'"]),
+    "model_duplicate_joint.toml": ("links[9].joint", ["duplicate joint name 'elbow_1'"]),
+    "model_duplicate_mass.toml": ("masses[4].name", ["duplicate mass name 'uarm_1'"]),
+    # a parent that is not defined, or a cycle (distinct messages), or listed too late
+    "model_undefined_parent.toml": ("links[6].parent", ["undefined parent 'trunc'", "did you mean 'trunk'?"]),
+    "model_cycle.toml": ("links[6].parent", ["cycle in the link tree", "uarm_1 -> farm_1 -> uarm_1"]),
+    "model_parent_listed_after.toml": ("links[5].parent", ["parent 'uarm_1' is listed after this link"]),
+    "model_two_roots.toml": ("links", ["exactly one link must have parent = \"ground\"", "found 2"]),
+    # a mass on a link that does not exist; at / attach outside the allowed range
+    "model_mass_on_undefined_link.toml": ("masses[1].link", ["undefined link 'trunks'", "did you mean 'trunk'?"]),
+    "model_at_out_of_range.toml": ("masses[1].at", ["must lie in [0, 1]", "got 1.5"]),
+    "model_attach_out_of_range.toml": ("links[4].attach", ["must lie in [0, 1]", "got -0.2"]),
+    # a swing-ankle link that is not defined
+    "model_undefined_swing_ankle.toml": ("swing_ankle", ["undefined link 'shin_sw'", "did you mean 'shank_sw'?"]),
+    # joint limits with lo > hi; foot with heel + toe <= 0
+    "model_limits_lo_gt_hi.toml": ("links[1].limits", ["lo > hi", "0 > -120"]),
+    "model_foot_no_length.toml": ("foot", ["heel + toe must be > 0", "= -0.07"]),
+    # snapshots
+    "motion_unknown_joint.toml": ("snapshots[1].angles.knee_sv", ["unknown joint", "did you mean 'knee_sw'?"]),
+    "motion_missing_joint.toml": ("snapshots[1].angles", ["missing joint elbow_2"]),
+    "motion_one_snapshot.toml": ("snapshots", ["need at least 2 snapshots", "got 1"]),
+    "motion_times_not_increasing.toml": ("snapshots[1].t", ["strictly increasing"]),
+    "motion_time_outside_duration.toml": ("snapshots[2].t", ["1.5 s lies outside [0, duration = 1 s]"]),
+    "motion_last_time_not_duration.toml": ("snapshots", ["the last at t = duration", "0.9 s"]),
+    "motion_angle_outside_limits.toml": ("snapshots[1].angles.knee_st", ["10 deg is outside the joint limits [-120, 0]"]),
+    # sample_time <= 0 or larger than the duration
+    "motion_sample_time_zero.toml": ("sample_time", ["must be > 0", "got 0"]),
+    "motion_sample_time_negative.toml": ("sample_time", ["must be > 0", "got -0.01"]),
+    "motion_sample_time_too_large.toml": ("sample_time", ["2 s is larger than the duration 1 s"]),
+    # a normalised band with V <= 0, a band <= 0
+    "motion_band_needs_V.toml": ("V", ["normalised band needs a walking speed V > 0", "band_absolute"]),
+    "motion_negative_V.toml": ("V", ["must be >= 0", "got -0.27"]),
+    "motion_band_zero.toml": ("band", ["must be > 0", "got 0"]),
+    "motion_band_negative.toml": ("band", ["must be > 0", "got -0.02"]),
+    "motion_band_absolute_zero.toml": ("band_absolute", ["must be > 0", "got 0"]),
+    "motion_band_and_band_absolute.toml": ("band", ["either band", "or band_absolute", "not both"]),
+    # a reference whose swing ankle goes below the ground: an error (documented choice)
+    "motion_ankle_below_ground.toml": ("snapshots", ["swing ankle goes below the ground", "mm at t ="]),
+}
+
+
+def bad_files():
+    return sorted(p.name for p in BAD.glob("*.toml"))
+
+
+def role(name: str) -> str:
+    return "--model" if name.startswith("model_") else "--motion"
+
+
+def library_call(path: Path):
+    """What research code does with the file; raises the InputError."""
+    if path.name.startswith("model_"):
+        return snapopt.Problem(snapopt.load_model(path), "walk")
+    return snapopt.Problem("paper", snapopt.load_motion(path))
+
+
+def cli(argv, capsys):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def assert_message(msg: str, path, field: str, words):
+    assert msg.startswith(f"{path}: "), msg
+    if field:
+        assert f": {field}: " in msg, (field, msg)
+    for w in words:
+        assert w in msg, (w, msg)
+    assert "\n" not in msg
+    assert "Traceback" not in msg
+
+
+def test_every_bad_file_has_a_case():
+    assert bad_files() == sorted(CASES), "add the new file to CASES (or remove the stale case)"
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_bad_input_message(name):
+    """One test per case: the library raises InputError naming the file, the field, the problem."""
+    field, words = CASES[name]
+    path = BAD / name
+    with pytest.raises(InputError) as e:
+        library_call(path)
+    assert_message(str(e.value), path, field, words)
+    assert e.value.problems and all(p.startswith(f"{path}: ") for p in e.value.problems)
+
+
+@pytest.mark.parametrize("name", bad_files())
+def test_cli_over_bad_files(name, tmp_path, capsys):
+    """exit 2, exactly one line on stderr naming the file, and --out not created."""
+    path = BAD / name
+    out = tmp_path / "out"
+    code, stdout, err = cli(["solve", role(name), path, "--out", out], capsys)
+    assert code == 2
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith(f"error: {path}: ")
+    assert not out.exists()
+    # the library carries the very same message
+    with pytest.raises(InputError) as e:
+        library_call(path)
+    assert lines[0] == f"error: {e.value}"
+    # `snapopt check` reports it too, every line naming the file
+    code, stdout, err = cli(["check", path], capsys)
+    assert code == 2
+    assert err.splitlines() and all(l.startswith(f"error: {path}: ") for l in err.splitlines())
+    assert err.splitlines()[0] == f"error: {e.value.problems[0]}"
+
+
+def test_cli_bad_file_in_a_subprocess(tmp_path):
+    """The real command: no traceback, one line, exit 2."""
+    path = BAD / "model_cycle.toml"
+    r = subprocess.run([sys.executable, "-m", "snapopt", "solve", "--model", str(path), "--out",
+                        str(tmp_path / "o")], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and str(path) in r.stderr and "cycle" in r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+# ---------------------------------------------------------------- more than one problem
+
+def _paper_text():
+    return (DATA / "models" / "paper.toml").read_text()
+
+
+def test_check_reports_every_problem_in_a_model(tmp_path, capsys):
+    text = _paper_text().replace("length = 0.4032", "length = -1").replace(
+        'swing_ankle = "shank_sw"', 'swing_ankle = "shin"').replace("mass = 18.28", "mass = nan").replace(
+        "limits = [-120, 0]", "limits = [0, -120]").replace("heel = 0.07", "heal = 0.07")
+    path = tmp_path / "many.toml"
+    path.write_text(text)
+    code, _, err = cli(["check", path], capsys)
+    assert code == 2
+    lines = err.splitlines()
+    for field in ("foot.heal", "foot.heel", "links[1].limits", "links[2].length", "masses[1].mass", "swing_ankle"):
+        assert any(f"{path}: {field}: " in l for l in lines), (field, lines)
+    assert len(lines) == 6
+    with pytest.raises(InputError) as e:
+        snapopt.load_model(path)
+    assert e.value.problems == [l[len("error: "):] for l in lines]
+    assert str(e.value).endswith("(and 5 more problems)")
+    # solve prints one line only
+    code, _, err = cli(["solve", "--model", path, "--out", tmp_path / "o"], capsys)
+    assert code == 2 and len(err.splitlines()) == 1 and not (tmp_path / "o").exists()
+
+
+def test_check_reports_file_and_joint_problems_of_a_motion(tmp_path, capsys):
+    text = (DATA / "motions" / "walk.toml").read_text().replace("band = 0.02 ", "band = -1 ").replace(
+        "knee_sw = 52.95", "knee_sv = 52.95").replace("hip_st = 14.26", "hip_st = 170")
+    path = tmp_path / "m.toml"
+    path.write_text(text)
+    code, _, err = cli(["check", path], capsys)
+    assert code == 2
+    joined = err
+    assert "band: must be > 0" in joined
+    assert "snapshots[1].angles.knee_sv: unknown joint" in joined
+    assert "snapshots[1].angles: missing joint knee_sw" in joined
+    assert "snapshots[0].angles.hip_st: 170 deg is outside the joint limits" in joined
+    assert len(err.splitlines()) == 4
+
+
+def test_cycle_and_undefined_parent_are_told_apart():
+    base = {"name": "t", "H": 1.0, "foot": {"heel": 0.1, "toe": 0.1}, "swing_ankle": "b",
+            "masses": [{"name": "m", "link": "a", "mass": 1.0}]}
+    cyc = dict(base, links=[{"name": "a", "parent": "ground", "joint": "ja", "length": 1.0},
+                            {"name": "b", "parent": "c", "joint": "jb", "length": 1.0},
+                            {"name": "c", "parent": "b", "joint": "jc", "length": 1.0}])
+    undef = dict(base, links=[{"name": "a", "parent": "ground", "joint": "ja", "length": 1.0},
+                              {"name": "b", "parent": "x", "joint": "jb", "length": 1.0}])
+    own = dict(base, links=[{"name": "a", "parent": "ground", "joint": "ja", "length": 1.0},
+                            {"name": "b", "parent": "b", "joint": "jb", "length": 1.0}])
+    with pytest.raises(InputError) as e:
+        model_from_dict(cyc, "cyc.toml")
+    assert e.value.problems == ["cyc.toml: links[1].parent: cycle in the link tree: b -> c -> b "
+                                "(every chain of parents must end at \"ground\")"]
+    with pytest.raises(InputError) as e:
+        model_from_dict(undef, "undef.toml")
+    assert e.value.problems == ["undef.toml: links[1].parent: undefined parent 'x': no link has that name"]
+    with pytest.raises(InputError, match=r"links\[1\]\.parent: cycle in the link tree: b -> b"):
+        model_from_dict(own, "own.toml")
+
+
+def test_library_dicts_raise_the_same_way():
+    md = snapopt.load_model("paper").to_dict()
+    md["links"][0]["length"] = float("inf")
+    with pytest.raises(InputError, match=r"^<dict>: links\[0\]\.length: must be a finite number, got inf$"):
+        model_from_dict(md)
+    with pytest.raises(InputError, match="expected a table at top level, got array"):
+        model_from_dict([1, 2], "x.toml")
+    with pytest.raises(InputError, match="expected a table at top level"):
+        motion_from_dict("walk", "y.toml")
+    wd = snapopt.load_motion("walk").to_dict()
+    wd["snapshots"][1]["angles"]["knee_st"] = 10.0
+    with pytest.raises(InputError, match=r"snapshots\[1\]\.angles\.knee_st: 10 deg is outside"):
+        snapopt.Problem("paper", motion_from_dict(wd, "w.toml"))
+    # bundled files round-trip through their own validation
+    for name in ("paper", "kid"):
+        model_from_dict(snapopt.load_model(name).to_dict())
+    for name in ("walk", "kid_walk"):
+        motion_from_dict(snapopt.load_motion(name).to_dict())
+
+
+def test_wrong_kind_of_file(capsys):
+    walk = DATA / "motions" / "walk.toml"
+    paper = DATA / "models" / "paper.toml"
+    code, _, err = cli(["solve", "--model", walk, "--out", "/nonexistent/never"], capsys)
+    assert code == 2 and f"{walk}: this looks like a motion file" in err
+    code, _, err = cli(["solve", "--motion", paper, "--out", "/nonexistent/never"], capsys)
+    assert code == 2 and f"{paper}: this looks like a model file" in err
+
+
+def test_file_not_found_and_unknown_bundled_name(capsys, tmp_path):
+    code, _, err = cli(["solve", "--model", tmp_path / "nope.toml", "--out", tmp_path / "o"], capsys)
+    assert code == 2 and err == f"error: {tmp_path / 'nope.toml'}: file not found\n"
+    code, _, err = cli(["solve", "--motion", "wlak", "--out", tmp_path / "o"], capsys)
+    assert code == 2 and "wlak: no bundled motion of that name" in err and "did you mean 'walk'?" in err
+    code, _, err = cli(["check", tmp_path], capsys)
+    assert code == 2 and "is a folder" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_motion_model_field_that_does_not_exist(tmp_path, capsys):
+    path = tmp_path / "m.toml"
+    path.write_text((DATA / "motions" / "walk.toml").read_text().replace('model = "paper"', 'model = "papr"'))
+    code, _, err = cli(["solve", "--motion", path, "--out", tmp_path / "o"], capsys)
+    assert code == 2
+    assert err.startswith(f"error: {path}: model: papr: no bundled model") and "did you mean 'paper'?" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_not_utf8(tmp_path):
+    path = tmp_path / "latin.toml"
+    path.write_bytes(b'name = "caf\xe9"\n')
+    with pytest.raises(InputError, match=r"latin\.toml: cannot read file: not UTF-8"):
+        snapopt.load_model(path)
+
+
+# ---------------------------------------------------------------- command-line input
+
+def test_unknown_solver(capsys, tmp_path):
+    code, _, err = cli(["solve", "--solver", "iteratve", "--out", tmp_path / "o"], capsys)
+    assert code == 2 and len(err.splitlines()) == 1
+    assert "solver: unknown solver 'iteratve'" in err and "iterative" in err and "did you mean 'iterative'?" in err
+    assert not (tmp_path / "o").exists()
+    with pytest.raises(InputError, match="unknown solver 'nope'"):
+        snapopt.solve(snapopt.Problem("paper", "walk"), solver="nope")
+
+
+def test_unknown_option_library():
+    p = snapopt.Problem("paper", "walk")
+    with pytest.raises(InputError, match=r"iterative: unknown option\(s\) alpah"):
+        snapopt.solve(p, alpah=0.5)
+
+
+def test_option_for_another_solver(capsys, tmp_path):
+    code, _, err = cli(["solve", "--warm-start", "iterative", "--out", tmp_path / "o"], capsys)
+    assert code == 2 and err == "error: --warm-start: applies to --solver nlp, not 'iterative'\n"
+    code, _, err = cli(["solve", "--max-iter", "-3", "--out", tmp_path / "o"], capsys)
+    assert code == 2 and "--max-iter: must be >= 0" in err
+    code, _, err = cli(["solve", "--max-iter", "many", "--out", tmp_path / "o"], capsys)
+    assert code == 2 and "--max-iter: invalid int value: 'many'" in err and len(err.splitlines()) == 1
+    code, _, err = cli(["solve", "--frobnicate", "--out", tmp_path / "o"], capsys)
+    assert code == 2 and "unrecognized arguments: --frobnicate" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("value, words", [("0", "must be a finite number > 0"), ("-0.01", "must be a finite number > 0"),
+                                          ("nan", "must be a finite number > 0"), ("2", "larger than the duration 1 s"),
+                                          ("1e-9", "at most 100000 are allowed")])
+def test_sample_time_flag(value, words, capsys, tmp_path):
+    code, _, err = cli(["solve", "--sample-time", value, "--out", tmp_path / "o"], capsys)
+    assert code == 2 and err.startswith("error: --sample-time: ") and words in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_sample_time_library():
+    with pytest.raises(InputError, match="sample_time"):
+        snapopt.Problem("paper", "walk", sample_time=-1)
+
+
+def test_out_is_a_file(capsys, tmp_path):
+    f = tmp_path / "file"
+    f.write_text("keep")
+    code, _, err = cli(["solve", "--out", f], capsys)
+    assert code == 2 and err == f"error: --out {f}: exists and is a file, not a folder\n"
+    code, _, err = cli(["solve", "--out", f / "sub"], capsys)
+    assert code == 2 and err.startswith(f"error: --out {f / 'sub'}: cannot write there: ")
+    assert f.read_text() == "keep"
+
+
+@pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0, reason="root can write anywhere")
+def test_out_is_read_only(capsys, tmp_path):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
+        code, _, err = cli(["solve", "--out", ro / "x"], capsys)
+        assert code == 2 and "cannot write there: Permission denied" in err
+    finally:
+        ro.chmod(0o700)
+
+
+def test_out_unwritable_even_as_root(capsys, tmp_path, monkeypatch):
+    """The writability probe itself failing (as on a read-only file system) is reported, not raised."""
+    import tempfile as _tf
+
+    def refuse(*a, **k):
+        raise PermissionError(13, "Permission denied")
+    monkeypatch.setattr(_tf, "TemporaryFile", refuse)
+    code, _, err = cli(["solve", "--out", tmp_path / "o"], capsys)
+    assert code == 2 and err == f"error: --out {tmp_path / 'o'}: cannot write there: Permission denied\n"
+
+
+# ---------------------------------------------------------------- the collector itself
+
+def test_problems_collector_goes_on():
+    pr = Problems("f.toml")
+    t = {"a": "x", "b": float("nan"), "c": True, "d": 10**400, "e": -1.0}
+    assert pr.number(t, "a", "s") is None
+    assert pr.number(t, "b", "s") is None
+    assert pr.number(t, "c", "s") is None
+    assert pr.number(t, "d", "s") is None
+    assert pr.number(t, "e", "s", positive=True) is None
+    assert pr.number(t, "z", "s", required=False, default=3.0) == 3.0
+    assert pr.number(t, "z", "s") is None
+    assert len(pr.items) == 6
+    assert pr.items[0] == "f.toml: s.a: expected a number, got string 'x'"
+    assert pr.items[3] == "f.toml: s.d: number too large: 1000000000000000000000000000000000000..."
+    assert pr.items[5] == "f.toml: s.z: missing required field"
+
+
+def test_input_error_is_one_line():
+    e = InputError("a.toml: x: bad\nsecond line")
+    assert str(e) == "a.toml: x: bad second line"
+    assert isinstance(e, ValueError)
+    assert snapopt.InputError is InputError
+
+
+def test_did_you_mean():
+    assert did_you_mean("lenght", ["length", "mass"]) == " (did you mean 'length'?)"
+    assert did_you_mean("zzz", ["length"]) == ""
+    assert did_you_mean("H", ["h"]) == " (did you mean 'h'?)"
+
+
+# ---------------------------------------------------------------- docs/errors.md
+
+def real_messages() -> list[tuple[str, str]]:
+    """(case, message) for every bad file and for the command-line cases, run from the repo root."""
+    import contextlib
+    import io
+    rows = []
+    cwd = os.getcwd()
+    os.chdir(ROOT)
+    try:
+        def run(argv):
+            err = io.StringIO()
+            with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+                code = main(argv)
+            assert code == 2, argv
+            return err.getvalue().strip()
+        for name in [n for n in CASES if n in bad_files()]:
+            path = f"tests/data/bad/{name}"
+            first = (BAD / name).read_text(encoding="utf-8").splitlines()[0]
+            what = first.removeprefix("# Broken on purpose: ").rstrip(".")
+            rows.append((f"{what} (`{name}`)", run(["solve", role(name), path, "--out", "/nonexistent/never"])))
+        walk = "src/snapopt/data/motions/walk.toml"
+        rows += [
+            ("file not found: `--model nope.toml`", run(["solve", "--model", "nope.toml", "--out", "/nonexistent/x"])),
+            ("unknown bundled name: `--motion wlak`", run(["solve", "--motion", "wlak", "--out", "/nonexistent/x"])),
+            (f"a motion given as the model: `--model {walk}`", run(["solve", "--model", walk, "--out", "/nonexistent/x"])),
+            ("unknown solver: `--solver iteratve`", run(["solve", "--solver", "iteratve", "--out", "/nonexistent/x"])),
+            ("option for another solver: `--warm-start iterative`", run(["solve", "--warm-start", "iterative", "--out", "/nonexistent/x"])),
+            ("unknown option: `--frobnicate`", run(["solve", "--frobnicate"])),
+            ("`--max-iter -3`", run(["solve", "--max-iter", "-3", "--out", "/nonexistent/x"])),
+            ("`--sample-time 0`", run(["solve", "--sample-time", "0", "--out", "/nonexistent/x"])),
+            ("`--sample-time 2` (longer than the motion)", run(["solve", "--sample-time", "2", "--out", "/nonexistent/x"])),
+            ("`--out` is an existing file: `--out pyproject.toml`", run(["solve", "--out", "pyproject.toml"])),
+            ("`--out` under a file: `--out pyproject.toml/sub`", run(["solve", "--out", "pyproject.toml/sub"])),
+        ]
+    finally:
+        os.chdir(cwd)
+    return rows
+
+
+def render_table() -> str:
+    lines = ["| case | exact message (stderr, exit 2) |", "| --- | --- |"]
+    for case, msg in real_messages():
+        lines.append(f"| {case} | `{msg.replace('|', '&#124;')}` |")
+    return "\n".join(lines) + "\n"
+
+
+BEGIN, END = "<!-- begin generated table -->\n", "<!-- end generated table -->\n"
+
+
+def test_docs_table_is_current():
+    """docs/errors.md holds exactly the messages the code prints (regenerate: python tests/test_errors.py)."""
+    text = DOC.read_text(encoding="utf-8")
+    assert BEGIN in text and END in text
+    table = text.split(BEGIN, 1)[1].split(END, 1)[0]
+    assert table == render_table(), "docs/errors.md is stale: run `python tests/test_errors.py`"
+
+
+if __name__ == "__main__":
+    text = DOC.read_text(encoding="utf-8")
+    head, rest = text.split(BEGIN, 1)
+    tail = rest.split(END, 1)[1]
+    DOC.write_text(head + BEGIN + render_table() + END + tail, encoding="utf-8")
+    print(f"wrote {DOC}")
