@@ -12,7 +12,8 @@ each followed by the joint update theta += J^dagger dx (eqs. 24, 41).
   changes h_C by only a few per cent of the intended amount, and the scheme stalls or drifts.
 - Momentum, ``momentum_step="smooth"`` (default): the same projection applied to h_C
   itself (gap = ±b - h_C, times alpha), realised by the cheapest delta x in the norm
-  sum_i m_i (||dx_i||^2 + mu ||D2 dx_i||^2) (``smoothing`` = mu): a smooth correction close to a
+  sum_i m_i (||dx_i||^2 + mu ||D2 dx_i||^2), mu = (``smoothing_time``/dt)^4 so that the
+  penalty is on the added acceleration whatever dt is: a smooth correction close to a
   rotation about the CM. One small dense solve per iteration (see _momentum_dx_smooth).
 - Joint update: per-sample least squares, batched. By default it keeps the swing ankle on
   its reference path (an equality task that also corrects drift), freezes joints at their
@@ -27,10 +28,9 @@ each followed by the joint update theta += J^dagger dx (eqs. 24, 41).
 from __future__ import annotations
 
 import time
-from functools import lru_cache
 
 import numpy as np
-from scipy.linalg import solve_banded, solveh_banded
+from scipy.linalg import solve_banded
 
 from .. import physics
 from ..errors import InputError
@@ -38,7 +38,7 @@ from ..evaluate import unloaded_violation
 from ..problem import MOMENTUM_TOL, ZMP_TOL, Problem
 from ..solution import Solution
 
-DEFAULTS = dict(alpha=0.8, max_iter=100, paper_exact=False, momentum_step="smooth", smoothing=10.0,
+DEFAULTS = dict(alpha=0.8, max_iter=100, paper_exact=False, momentum_step="smooth", smoothing_time=0.02,
                 vertical_weight=3.0, zmp_margin=1e-3, momentum_margin=0.05, diverge_window=8,
                 max_step_rad=0.2)
 EXPLODE = 50.0  # a step over EXPLODE * max_step_rad means the linear systems blew up
@@ -103,30 +103,13 @@ def _momentum_dx(p: Problem, x, z, h, alpha, margin):
     return dx.reshape(len(w), m).T
 
 
-@lru_cache(maxsize=16)
-def _smoothing_inverse(m: int, mu: float) -> np.ndarray:
-    """(I + mu D2^T D2)^-1, D2 the second difference with zero ends, padded with a zero row/column.
-
-    R0 is pentadiagonal and symmetric positive definite: one banded solve (solveh_banded).
-    """
-    R0 = np.zeros((3, m))                       # upper banded form
-    R0[2] = 1.0 + 6.0 * mu
-    R0[2, [0, -1]] = 1.0 + 5.0 * mu
-    R0[1, 1:] = -4.0 * mu
-    R0[0, 2:] = mu
-    P = np.zeros((m + 1, m + 1))
-    P[:m, :m] = solveh_banded(R0, np.eye(m), check_finite=False)
-    P.setflags(write=False)
-    return P
-
-
 def _momentum_dx_smooth(p: Problem, x, z, h, alpha, margin, mu):
     """delta x that moves h_C,y by the projected gap (eq. 36 on h_C) at least cost.
 
     The cost is sum_i m_i (||dx_i||^2 + mu ||D2 dx_i||^2), D2 the second difference over the
     samples (dx = 0 at the fixed ends): a mass-weighted, smooth correction, close to a
     rotation about the CM. h_C^k is linear in x^k, x^{k+1} (z held), so G is sparse and the
-    KKT system [R G^T; G 0] is solved as one sparse system.
+    KKT system [R G^T; G 0] is banded when ordered sample by sample.
     """
     w, dt, m, N = p.w, p.dt, p.K - 1, len(p.w)
     xd = (x[2:] - x[1:-1]) / dt
@@ -138,17 +121,36 @@ def _momentum_dx_smooth(p: Problem, x, z, h, alpha, margin, mu):
     C = -w * ((zi - zc) / dt + zd - zcd)        # d h^k / d x_i^k
     b = p.band * (1 - margin)
     gap = np.where(h > b, b - h, np.where(h < -b, -b - h, 0.0)) * alpha
-    D = D.copy()
-    D[-1] = 0.0                                 # x^K is fixed
     wt = w / w.mean()
-    # dx_i = R0^-1 G_i^T lam / wt_i with S lam = gap, S = sum_i G_i R0^-1 G_i^T / wt_i.
-    # G_i = diag(C_i) + superdiag(D_i), so S and dx need only the (shifted) R0^-1.
-    P = _smoothing_inverse(m, float(mu))
-    R00, R01, R10, R11 = P[:m, :m], P[:m, 1:], P[1:, :m], P[1:, 1:]
-    Cw, Dw = C / wt, D / wt
-    S = R00 * (Cw @ C.T) + R01 * (Cw @ D.T) + R10 * (Dw @ C.T) + R11 * (Dw @ D.T)
-    lam = np.linalg.solve(S, gap)
-    return (R00 @ (Cw * lam[:, None]) + R01 @ (Dw * lam[:, None]))
+    # KKT system [R G^T; G 0] [dx; lam] = [0; gap], unknowns interleaved per sample
+    # (dx_1^k..dx_N^k, lam^k): banded with half-bandwidth 2(N+1); one solve_banded.
+    B = N + 1
+    bw = 2 * B
+    ab = np.zeros((2 * bw + 1, B * m))
+    j = np.arange(m)
+    i = np.arange(N)
+    pos = j[:, None] * B + i[None, :]                 # [m, N]
+    lam = j * B + N                                   # [m]
+
+    def put(r, c, v):
+        ab[bw + r - c, c] = v
+
+    diag = np.full(m, 1.0 + 6.0 * mu)
+    diag[[0, -1]] = 1.0 + 5.0 * mu
+    put(pos, pos, diag[:, None] * wt[None, :])
+    put(pos[1:], pos[:-1], -4.0 * mu * np.broadcast_to(wt, (m - 1, N)))
+    put(pos[:-1], pos[1:], -4.0 * mu * np.broadcast_to(wt, (m - 1, N)))
+    put(pos[2:], pos[:-2], mu * np.broadcast_to(wt, (m - 2, N)))
+    put(pos[:-2], pos[2:], mu * np.broadcast_to(wt, (m - 2, N)))
+    L = np.broadcast_to(lam[:, None], (m, N))
+    put(L, pos, C)                                    # dh^k/dx^k
+    put(pos, L, C)
+    put(L[:-1], pos[1:], D[:-1])                      # dh^k/dx^{k+1} (x^K fixed)
+    put(pos[1:], L[:-1], D[:-1])
+    rhs = np.zeros(B * m)
+    rhs[lam] = gap
+    sol = solve_banded((bw, bw), ab, rhs, check_finite=False)
+    return sol[pos]
 
 
 def _joint_step(p: Problem, q, dx, paper_exact: bool, vertical_weight: float = 0.0):
@@ -276,7 +278,8 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
         if o["momentum_step"] == "paper":
             dx = _momentum_dx(p, x, z, h, alpha, o["momentum_margin"])
         else:
-            dx = _momentum_dx_smooth(p, x, z, h, alpha, o["momentum_margin"], o["smoothing"])
+            dx = _momentum_dx_smooth(p, x, z, h, alpha, o["momentum_margin"],
+                                         (o["smoothing_time"] / p.dt) ** 4)
         step2, bad = _bounded(_joint_step(p, q1, dx, o["paper_exact"], o["vertical_weight"]), o["max_step_rad"])
         if bad:
             status, message = "failed", f"momentum step exploded at iteration {it} ({bad})"
