@@ -110,6 +110,7 @@ def test_family_counts_add_up(quick):
     _, _, rep, rows = quick
     fam = rep["family"]
     assert fam["n"] == 3 and len(fam["instances"]) == 3
+    assert all(isinstance(i["warnings"], list) and len(i["snapshots_deg"]) >= 2 for i in fam["instances"])
     fam_rows = [r for r in rows if r["section"] == "family"]
     assert len(fam_rows) == 3 * len(SOLVERS)
     for r in fam["summary"]:

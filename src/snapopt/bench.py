@@ -1,10 +1,939 @@
-"""Placeholder: `snapopt bench` (issue 5) is being written."""
+"""``snapopt bench``: every chosen backend on the same Problems, in one process (issue 5).
+
+Three parts, run in this order and one solve at a time:
+
+* head to head: each solver on the chosen problem, one warm-up solve, then ``--repeat``
+  timed solves;
+* scaling: the same at each of ``--sample-times`` (K = duration / dt), with a
+  least-squares fit of p in solve time ∝ K^p;
+* robustness family: ``--family`` motions whose snapshot angles are perturbed by a uniform
+  ±``--perturb`` degrees (numpy Generator seeded by ``--seed``), clipped to the joint limits.
+
+Timing: ``time.perf_counter`` around ``snapopt.solve`` alone (garbage collection off during
+the call); the solve time is that wall time minus the build time the backend reports, so
+build and solve are separate columns. A solve that raises is a row with status "failed"
+and the message; no row is ever dropped. Output: a markdown table on stdout, ``bench.json``
+(every raw measurement, machine, versions, options), ``bench.csv`` (one line per solve),
+``bench.md`` (the table), ``bench_scaling.png`` and ``bench_family.png``.
+"""
+from __future__ import annotations
+
+import csv
+import datetime as _dt
+import gc
+import io
+import json
+import math
+import os
+import platform
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+
+SCHEMA = "snapopt.bench/1"
+DEFAULT_SOLVERS = ("iterative", "nlp", "qp")
+DEFAULTS = dict(repeat=5, sample_times=(0.02, 0.01, 0.005, 0.0025), family=20, perturb=5.0, seed=0)
+QUICK = dict(repeat=1, sample_times=(0.02, 0.01), family=3, perturb=5.0, seed=0)
+MAX_DRAWS_PER_INSTANCE = 20   # a family draw whose Problem is invalid is drawn again, this many times at most
+METRICS = ("max_zmp_violation_m", "max_momentum_violation", "rms_deviation_deg",
+           "max_swing_ankle_error_m", "objective", "rms_joint_acceleration_rad_s2")
+CSV_FIELDS = ("section", "solver", "instance", "K", "sample_time_s", "run", "warmup", "wall_s", "solve_s",
+              "build_s", "reported_solve_s", "status", "feasible", "iterations") + METRICS + ("message",)
 
 
-def add_arguments(p):
-    p.add_argument("--quick", action="store_true")
+# ---------------------------------------------------------------- command line
 
+def add_arguments(p) -> None:
+    """Declare the ``snapopt bench`` flags on the sub-parser ``p``."""
+    p.description = ("Run every chosen solver on the same problems in one process: head to head, "
+                     "scaling in K and a robustness family. Writes bench.json, bench.csv, bench.md, "
+                     "bench_scaling.png and bench_family.png.")
+    p.add_argument("--solvers", default=",".join(DEFAULT_SOLVERS),
+                   help=f"comma-separated solver names (default {','.join(DEFAULT_SOLVERS)})")
+    p.add_argument("--model", default=None,
+                   help="bundled model name or a model TOML file (default: the motion's model, else paper)")
+    p.add_argument("--motion", default=None,
+                   help="bundled motion name or a motion TOML file (default: the model's default_motion)")
+    p.add_argument("--repeat", type=_int(), default=None,
+                   help=f"timed solves after one warm-up, per solver and size (default {DEFAULTS['repeat']})")
+    p.add_argument("--sample-times", default=None, metavar="DT,DT,...",
+                   help="sample times [s] of the scaling part (default "
+                        f"{','.join(f'{v:g}' for v in DEFAULTS['sample_times'])})")
+    p.add_argument("--family", type=_int(), default=None, metavar="N",
+                   help=f"number of perturbed motions, 0 to skip (default {DEFAULTS['family']})")
+    p.add_argument("--perturb", type=_float(), default=None, metavar="DEG",
+                   help=f"uniform perturbation of every snapshot angle, ±DEG (default {DEFAULTS['perturb']:g})")
+    p.add_argument("--seed", type=_int(), default=None,
+                   help=f"seed of the family's numpy Generator (default {DEFAULTS['seed']})")
+    p.add_argument("--out", default="snapopt-bench", help="output folder (default ./snapopt-bench)")
+    p.add_argument("--quick", action="store_true",
+                   help=f"small configuration for tests and CI: repeat {QUICK['repeat']}, sample times "
+                        f"{','.join(f'{v:g}' for v in QUICK['sample_times'])}, family of {QUICK['family']} "
+                        "(flags given explicitly still win)")
+    p.add_argument("--max-iter", type=_int(), default=None, help="iteration limit, for every solver")
+    p.add_argument("--paper-exact", action="store_true", help="iterative: the paper's raw scheme")
+    p.add_argument("--warm-start", default=None, help="nlp: reference (default) or iterative")
+    p.add_argument("--ipopt-option", action="append", metavar="KEY=VALUE", help="nlp: an Ipopt option (repeatable)")
+    p.add_argument("--osqp-option", action="append", metavar="KEY=VALUE", help="qp: an OSQP setting (repeatable)")
+    p.add_argument("-q", "--quiet", action="store_true",
+                   help="no progress bar and no closing 'wrote' line (the table is still printed)")
+
+
+def _int():
+    import argparse
+
+    def conv(text):
+        try:
+            return int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    return conv
+
+
+def _float():
+    import argparse
+
+    def conv(text):
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+        return v
+    return conv
+
+
+def parse_solvers(text: str) -> list[str]:
+    from .solvers.registry import available, get_solver
+    names = [s.strip() for s in str(text).split(",")]
+    if not names or any(not s for s in names):
+        raise InputError(f"--solvers {text!r}: expected comma-separated solver names, e.g. iterative,nlp,qp")
+    seen = set()
+    for s in names:
+        if s in seen:
+            raise InputError(f"--solvers: {s!r} is given twice")
+        seen.add(s)
+        if s not in available():
+            try:
+                get_solver(s)
+            except InputError as e:  # the registry's one line, with "did you mean"
+                raise InputError(f"--solvers: {str(e).removeprefix('solver: ')}") from None
+    return names
+
+
+def parse_sample_times(text) -> list[float]:
+    if isinstance(text, (list, tuple)):
+        return [float(v) for v in text]
+    items = [s.strip() for s in str(text).split(",")]
+    out = []
+    for s in items:
+        try:
+            v = float(s)
+        except ValueError:
+            raise InputError(f"--sample-times {text!r}: {s!r} is not a number") from None
+        if not math.isfinite(v) or v <= 0:
+            raise InputError(f"--sample-times {text!r}: every sample time must be a finite number > 0, got {s!r}")
+        if v in out:
+            raise InputError(f"--sample-times {text!r}: {s} is given twice")
+        out.append(v)
+    return out
+
+
+def resolve_config(args) -> dict:
+    """The run's configuration: --quick's or the defaults, overridden by flags given explicitly."""
+    base = QUICK if args.quick else DEFAULTS
+    cfg = {k: (getattr(args, k) if getattr(args, k) is not None else v) for k, v in base.items()}
+    cfg["sample_times"] = parse_sample_times(cfg["sample_times"])
+    if cfg["repeat"] < 1:
+        raise InputError(f"--repeat: must be >= 1, got {cfg['repeat']}")
+    if cfg["family"] < 0:
+        raise InputError(f"--family: must be >= 0 (0 skips the family), got {cfg['family']}")
+    if cfg["perturb"] < 0:
+        raise InputError(f"--perturb: must be >= 0 degrees, got {cfg['perturb']:g}")
+    if cfg["seed"] < 0:
+        raise InputError(f"--seed: must be >= 0, got {cfg['seed']}")
+    if args.max_iter is not None and args.max_iter < 0:
+        raise InputError(f"--max-iter: must be >= 0, got {args.max_iter}")
+    cfg["solvers"] = parse_solvers(args.solvers)
+    cfg["quick"] = bool(args.quick)
+    return cfg
+
+
+def solver_options(args, solvers) -> dict:
+    """Per solver, the options the command line gives (empty: the solver's documented defaults)."""
+    from .cli import SOLVER_FLAGS, _kv
+    given = {"paper_exact": args.paper_exact or None, "warm_start": args.warm_start,
+             "ipopt_options": _kv(args.ipopt_option, "--ipopt-option") or None,
+             "osqp_options": _kv(args.osqp_option, "--osqp-option") or None}
+    opts = {s: {} for s in solvers}
+    for key, value in given.items():
+        if value is None:
+            continue
+        flag, owners = SOLVER_FLAGS[key]
+        hit = [s for s in solvers if s in owners]
+        if not hit:
+            raise InputError(f"{flag}: applies to solver {' or '.join(owners)}, which is not in "
+                             f"--solvers {','.join(solvers)}")
+        for s in hit:
+            opts[s][key] = value
+    if args.max_iter is not None:
+        for s in solvers:
+            opts[s]["max_iter"] = args.max_iter
+    return opts
+
+
+# ---------------------------------------------------------------- problems
+
+def perturbed_family(problem, n: int, deg: float, seed: int):
+    """``n`` valid Problems from the motion of ``problem``, every snapshot angle + U(-deg, deg), clipped.
+
+    A draw whose Problem is invalid (InputError) is recorded and drawn again from the same
+    Generator; the warnings a valid one gives (e.g. the reference swing ankle dipping below
+    the ground) are kept with the instance. Returns (problems, instances, rejected).
+    """
+    from .motion import motion_from_dict
+    from .problem import Problem
+    model, motion = problem.model, problem.motion
+    base = _motion_table(motion)
+    lim = {j: (math.degrees(lo), math.degrees(hi)) for j, (lo, hi) in zip(model.joints, model.limits)}
+    rng = np.random.default_rng(seed)
+    problems, instances, rejected = [], [], []
+    draw = 0
+    while len(problems) < n:
+        if draw >= MAX_DRAWS_PER_INSTANCE * n:
+            raise InputError(f"--perturb {deg:g}: only {len(problems)} of {draw} perturbed motions are valid "
+                             f"problems (last: {rejected[-1]['reason']}); use a smaller --perturb")
+        table = dict(base, name=f"{motion.name}+perturb{deg:g}#{len(problems)}")
+        snaps = []
+        for s in base["snapshots"]:
+            angles = {}
+            for j in model.joints:   # a fixed order, so that a seed means the same draw
+                a = float(s["angles"][j]) + float(rng.uniform(-deg, deg))
+                angles[j] = float(min(max(a, lim[j][0]), lim[j][1]))
+            snaps.append({"t": s["t"], "angles": angles})
+        table["snapshots"] = snaps
+        draw += 1
+        try:
+            with warnings.catch_warnings(record=True) as caught:  # kept with the instance, not on stderr
+                warnings.simplefilter("always")
+                p = Problem(model, motion_from_dict(table, source=f"family draw {draw - 1}"),
+                            sample_time=problem.dt)
+        except InputError as e:
+            rejected.append({"draw": draw - 1, "reason": str(e)})
+            continue
+        instances.append({"instance": len(problems), "draw": draw - 1, "K": p.K,
+                          "warnings": [f"{w.category.__name__}: {w.message}" for w in caught],
+                          "snapshots_deg": snaps})
+        problems.append(p)
+    return problems, instances, rejected
+
+
+def _motion_table(motion) -> dict:
+    """The motion as a motion-file table (degrees), whichever form ``Motion.to_dict`` has."""
+    from .motion import _MOTION_KEYS
+    d = dict(motion.to_dict())
+    if "band_kind" in d:  # older to_dict: band + band_kind
+        kind = d.pop("band_kind")
+        if kind == "absolute":
+            d["band_absolute"] = d.pop("band")
+    return {k: v for k, v in d.items() if v is not None and k in _MOTION_KEYS}
+
+
+# ---------------------------------------------------------------- measuring
+
+class _Runner:
+    """Runs solves one at a time, times them and turns each into a flat row."""
+
+    def __init__(self, solvers, options, bar):
+        from .solvers.registry import get_solver
+        self.options = options
+        self.bar = bar
+        self.funcs, self.load_errors = {}, {}
+        for s in solvers:
+            try:
+                self.funcs[s] = get_solver(s)
+            except InputError:
+                raise
+            except Exception as e:  # noqa: BLE001 - a backend that cannot load is a failed row, not a crash
+                self.load_errors[s] = f"cannot load the backend: {type(e).__name__}: {e}"
+        self.used_options: dict = {}
+        self.strict = True  # during the warm-ups an InputError (a bad option) ends the bench with exit 2
+
+    def run(self, section, solver, problem, run, warmup, instance=None) -> dict:
+        if self.bar is not None:
+            self.bar.set_postfix_str(f"{section} {solver} K={problem.K}", refresh=False)
+        row = {"section": section, "solver": solver, "instance": instance, "K": problem.K,
+               "sample_time_s": problem.dt, "run": run, "warmup": warmup, "wall_s": None, "solve_s": None,
+               "build_s": None, "reported_solve_s": None, "status": "failed", "feasible": False,
+               "iterations": None, **{m: None for m in METRICS}, "message": ""}
+        if solver in self.load_errors:
+            row["message"] = self.load_errors[solver]
+        else:
+            func, opts = self.funcs[solver], self.options[solver]
+            gc.collect()
+            gc.disable()
+            t0 = time.perf_counter()
+            try:
+                sol = func(problem, **opts)
+                wall = time.perf_counter() - t0
+            except InputError as e:
+                if self.strict:
+                    raise  # a bad option: exit 2, early (the warm-ups run first)
+                wall = time.perf_counter() - t0
+                sol = None
+                row["message"] = f"InputError: {e}".splitlines()[0]
+            except Exception as e:  # noqa: BLE001 - one solve's crash is a row, never the end of the bench
+                wall = time.perf_counter() - t0
+                sol = None
+                row["message"] = f"{type(e).__name__}: {e}".splitlines()[0]
+            finally:
+                gc.enable()
+            row["wall_s"] = wall
+            if sol is not None:
+                build = float(getattr(sol, "build_time_s", 0.0) or 0.0)
+                row.update(build_s=build, solve_s=max(wall - build, 0.0),
+                           reported_solve_s=float(sol.solve_time_s), status=sol.status,
+                           feasible=bool(sol.feasible), iterations=int(sol.iterations),
+                           message=sol.message or "", **{m: _num(sol.metrics.get(m)) for m in METRICS})
+                self.used_options.setdefault(solver, dict(sol.options))
+        if self.bar is not None:
+            self.bar.update(1)
+        return row
+
+
+def _num(v):
+    if v is None:
+        return None
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def _summary(rows) -> dict:
+    """Summary of the timed runs of one solver on one problem (warm-up excluded, failures kept)."""
+    timed = [r for r in rows if not r["warmup"]]
+    warm = [r for r in rows if r["warmup"]]
+    times = [r["solve_s"] for r in timed if r["solve_s"] is not None]
+    statuses = [r["status"] for r in timed]
+    last = timed[-1]
+    counts = {s: statuses.count(s) for s in dict.fromkeys(statuses)}
+    return {"solver": last["solver"], "K": last["K"], "sample_time_s": last["sample_time_s"],
+            "runs": len(timed),
+            "build_s": warm[0]["build_s"] if warm else None,
+            "max_build_s_timed": max((r["build_s"] for r in timed if r["build_s"] is not None), default=None),
+            "solve_median_s": float(np.median(times)) if times else None,
+            "solve_min_s": min(times) if times else None,
+            "solve_max_s": max(times) if times else None,
+            "iterations": last["iterations"], "status": last["status"], "statuses": counts,
+            "feasible": last["feasible"], "feasible_runs": sum(bool(r["feasible"]) for r in timed),
+            **{m: last[m] for m in METRICS}, "message": last["message"]}
+
+
+def fit_exponent(points) -> dict:
+    """Least squares of log t = p log K + c over (K, t) with t > 0; p is None with fewer than 2 sizes."""
+    pts = [(k, t) for k, t in points if t is not None and t > 0]
+    ks = sorted({k for k, _ in pts})
+    if len(ks) < 2:
+        return {"p": None, "log_c": None, "sizes": ks}
+    lk = np.log([k for k, _ in pts])
+    lt = np.log([t for _, t in pts])
+    p, c = np.polyfit(lk, lt, 1)
+    return {"p": float(p), "log_c": float(c), "sizes": ks}
+
+
+# ---------------------------------------------------------------- the run
 
 def run(args) -> int:
-    from .errors import InputError
-    raise InputError("bench: not implemented yet")
+    from .cli import load_problem, prepare_out
+    from .problem import Problem
+
+    cfg = resolve_config(args)
+    solvers = cfg["solvers"]
+    opts = solver_options(args, solvers)
+    problem = load_problem(args.model, args.motion)
+    sizes = []
+    from . import motion as _motion
+    most = getattr(_motion, "MAX_SAMPLES", None)
+    for dt in cfg["sample_times"]:
+        if most is not None and problem.motion.duration / dt > most:
+            raise InputError(f"--sample-times: {dt:g} s over {problem.motion.duration:g} s gives "
+                             f"{problem.motion.duration / dt:.3g} samples; at most {most} are allowed")
+        try:
+            p = Problem(problem.model, problem.motion, sample_time=dt)
+        except InputError as e:
+            raise InputError(f"--sample-times: {dt:g} s for motion {problem.motion.name!r}: {e}") from None
+        if any(q.K == p.K for q in sizes):
+            raise InputError(f"--sample-times: {dt:g} s gives K = {p.K}, the same as another sample time")
+        sizes.append(p)
+    family, instances, rejected = ([], [], [])
+    if cfg["family"] > 0:
+        family, instances, rejected = perturbed_family(problem, cfg["family"], cfg["perturb"], cfg["seed"])
+    created = _missing_dirs(args.out)
+    out = prepare_out(args.out)
+    try:
+        report = _measure(args, cfg, opts, problem, sizes, family, instances, rejected)
+        table = markdown(report)
+        files = write_outputs(report, table, out)
+    except BaseException:
+        _remove_empty(created)
+        raise
+    print(table, end="")
+    if not args.quiet:
+        print(f"wrote {', '.join(f.name for f in files)} to {out}", file=sys.stderr)
+    return 0
+
+
+def _measure(args, cfg, opts, problem, sizes, family, instances, rejected) -> dict:
+    """Run every solve (head to head, scaling, family) and gather the report dict."""
+    solvers = cfg["solvers"]
+    R, S = cfg["repeat"], len(solvers)
+    total = S * (1 + R) + S * len(sizes) * (1 + R) + S * len(family)
+    started = _dt.datetime.now(_dt.timezone.utc)
+    load_start = _loadavg()
+    bar = _progress(total, args.quiet)
+    try:
+        runner = _Runner(solvers, opts, bar)
+        # head to head: all warm-ups first (a bad option stops the bench before anything long runs)
+        head = {s: [runner.run("head", s, problem, 0, True)] for s in solvers}
+        runner.strict = False
+        for s in solvers:
+            head[s] += [runner.run("head", s, problem, i, False) for i in range(1, R + 1)]
+        scaling = {}
+        for p in sizes:
+            for s in solvers:
+                rows = [runner.run("scaling", s, p, 0, True)]
+                rows += [runner.run("scaling", s, p, i, False) for i in range(1, R + 1)]
+                scaling[(s, p.K)] = rows
+        fam = {s: [] for s in solvers}
+        for i, p in enumerate(family):
+            for s in solvers:
+                fam[s].append(runner.run("family", s, p, 1, False, instance=i))
+    finally:
+        if bar is not None:
+            bar.close()
+    finished = _dt.datetime.now(_dt.timezone.utc)
+
+    head_summary = [_summary(head[s]) for s in solvers]
+    scaling_summary = [_summary(scaling[(s, p.K)]) for s in solvers for p in sizes]
+    fits = {s: fit_exponent([(r["K"], r["solve_median_s"]) for r in scaling_summary if r["solver"] == s])
+            for s in solvers}
+    for s in solvers:  # the same fit of the time per iteration: separates cost per step from step count
+        fits[s]["per_iteration"] = fit_exponent(
+            [(r["K"], r["solve_median_s"] / r["iterations"]) for r in scaling_summary
+             if r["solver"] == s and r["solve_median_s"] is not None and r["iterations"]])
+    fam_summary = _family_summary(fam, solvers) if family else []
+
+    report = {
+        "schema": SCHEMA,
+        "date": started.isoformat(timespec="seconds"),
+        "finished": finished.isoformat(timespec="seconds"),
+        "machine": {**machine(), "load_average_start": load_start, "load_average_end": _loadavg()},
+        "versions": versions(),
+        "options": {"solvers": solvers, "model": args.model or problem.model.name,
+                    "motion": args.motion or problem.motion.name,
+                    "repeat": R, "sample_times_s": cfg["sample_times"], "family": cfg["family"],
+                    "perturb_deg": cfg["perturb"], "seed": cfg["seed"], "quick": cfg["quick"],
+                    "command_line_solver_options": opts,
+                    "solver_options_used": runner.used_options,
+                    "timing": "time.perf_counter around snapopt's backend call; solve_s = wall_s - build_s "
+                              "(the build time the backend reports); garbage collection off during the call; "
+                              "one solve at a time"},
+        "problem": {"model": problem.model.name, "motion": problem.motion.name, "K": problem.K,
+                    "sample_time_s": problem.dt, "joints": list(problem.joints)},
+        "head_to_head": {"summary": head_summary, "runs": [r for s in solvers for r in head[s]]},
+        "scaling": {"summary": scaling_summary, "fits": fits,
+                    "runs": [r for s in solvers for p in sizes for r in scaling[(s, p.K)]]},
+        "family": None if not family else {
+            "n": len(family), "perturb_deg": cfg["perturb"], "seed": cfg["seed"],
+            "rejected_draws": rejected, "instances": instances, "summary": fam_summary,
+            "runs": [r for s in solvers for r in fam[s]]},
+    }
+    report["goals"] = goals(report)
+    return report
+
+
+def _missing_dirs(path) -> list[Path]:
+    """The folders of ``path`` that do not exist yet, deepest first."""
+    out, missing = Path(path).absolute(), []
+    while not out.exists() and out != out.parent:
+        missing.append(out)
+        out = out.parent
+    return missing
+
+
+def _remove_empty(dirs) -> None:
+    """Remove the folders this run created, if they are still empty (after an error or Ctrl-C)."""
+    for d in dirs:
+        try:
+            d.rmdir()
+        except OSError:
+            break
+
+
+def write_outputs(report, table, out: Path) -> list[Path]:
+    """Write every file into a staging folder inside ``out``, then rename them in together
+    (an error or Ctrl-C on the way leaves none of them, and no temporary file)."""
+    import shutil
+    import tempfile
+    from .atomic import atomic_write_text
+    stage = Path(tempfile.mkdtemp(prefix=".snapopt-bench-", dir=out))
+    try:
+        files = [atomic_write_text(stage / "bench.json", json.dumps(_jsonable(report), indent=1, allow_nan=False)),
+                 atomic_write_text(stage / "bench.csv", to_csv(report)),
+                 atomic_write_text(stage / "bench.md", table),
+                 scaling_figure(report, stage / "bench_scaling.png")]
+        if report["family"]:
+            files.append(family_figure(report, stage / "bench_family.png"))
+        import signal
+        block = hasattr(signal, "pthread_sigmask")
+        if block:  # Ctrl-C waits until the renames are done
+            old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            final = []
+            for f in files:
+                os.replace(f, out / f.name)
+                final.append(out / f.name)
+        finally:
+            if block:
+                signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        return final
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+def _progress(total, quiet):
+    if quiet or not sys.stderr.isatty():
+        return None
+    from tqdm import tqdm
+    return tqdm(total=total, desc="bench", unit="solve", file=sys.stderr, leave=False, dynamic_ncols=True)
+
+
+def _family_summary(fam, solvers) -> list[dict]:
+    nlp_obj = None
+    if "nlp" in fam:
+        nlp_obj = [r["objective"] if r["feasible"] else None for r in fam["nlp"]]
+    out = []
+    for s in solvers:
+        rows = fam[s]
+        n_ok = sum(bool(r["feasible"]) for r in rows)
+        times = [r["solve_s"] for r in rows if r["solve_s"] is not None]
+        its = [r["iterations"] for r in rows if r["iterations"] is not None]
+        ratios = []
+        if nlp_obj is not None:
+            for r, ref in zip(rows, nlp_obj):
+                if r["feasible"] and r["objective"] is not None and ref is not None and ref > 0:
+                    ratios.append(r["objective"] / ref)
+        out.append({"solver": s, "n": len(rows), "successes": n_ok, "failures": len(rows) - n_ok,
+                    "success_rate": n_ok / len(rows) if rows else None,
+                    "statuses": {st: [r["status"] for r in rows].count(st)
+                                 for st in dict.fromkeys(r["status"] for r in rows)},
+                    "solve_median_s": float(np.median(times)) if times else None,
+                    "iterations_median": float(np.median(its)) if its else None,
+                    "objective_median": _median([r["objective"] for r in rows]),
+                    "objective_vs_nlp_median": float(np.median(ratios)) if ratios else None,
+                    "objective_vs_nlp_n": len(ratios) if nlp_obj is not None else None})
+    return out
+
+
+def _median(vals):
+    v = [x for x in vals if x is not None]
+    return float(np.median(v)) if v else None
+
+
+# ---------------------------------------------------------------- machine and versions
+
+def machine() -> dict:
+    cpu = None
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.lower().startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    cpu = cpu or platform.processor() or platform.machine() or "unknown"
+    try:
+        usable = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        usable = os.cpu_count()
+    return {"cpu": cpu, "cores": os.cpu_count(), "usable_cores": usable,
+            "platform": platform.platform(), "machine": platform.machine()}
+
+
+def _loadavg():
+    try:
+        return [round(v, 2) for v in os.getloadavg()]
+    except (AttributeError, OSError):
+        return None
+
+
+def versions() -> dict:
+    from . import __version__
+    v = {"snapopt": __version__, "python": platform.python_version(), "numpy": np.__version__}
+    for mod in ("scipy", "casadi", "osqp", "matplotlib"):
+        try:
+            v[mod] = __import__(mod).__version__
+        except Exception:  # noqa: BLE001
+            v[mod] = None
+    v["ipopt"] = ipopt_version(v.get("casadi"))
+    return v
+
+
+def ipopt_version(casadi_version) -> str | None:
+    """Ipopt's version from the library casadi ships (libipopt.so.X.Y.Z), else "bundled with casadi X"."""
+    if casadi_version is None:
+        return None
+    import re
+    try:
+        import casadi
+        names = os.listdir(os.path.dirname(casadi.__file__))
+    except Exception:  # noqa: BLE001
+        names = []
+    found = []
+    for n in names:
+        m = re.match(r"libipopt[.-]?(?:so\.|\.)?(\d+\.\d+\.\d+)", n) or re.match(r"libipopt\.(\d+\.\d+\.\d+)\.dylib", n)
+        if m:
+            found.append(tuple(int(x) for x in m.group(1).split(".")))
+    if found:
+        return f"{'.'.join(map(str, max(found)))} (bundled with casadi {casadi_version})"
+    return f"bundled with casadi {casadi_version}"
+
+
+# ---------------------------------------------------------------- goals of issue 5
+
+def goals(rep) -> list[dict]:
+    """The issue's targets, checked against this run's figures (stated for paper / walk at K = 100)."""
+    pr = rep["problem"]
+    applies = pr["model"] == "paper" and pr["motion"] == "walk" and pr["K"] == 100
+    head = {r["solver"]: r for r in rep["head_to_head"]["summary"]}
+    fits = rep["scaling"]["fits"]
+    fam = {r["solver"]: r for r in (rep["family"] or {}).get("summary", [])} if rep["family"] else {}
+    out = []
+
+    def add(text, measured, met):
+        out.append({"goal": text, "measured": measured, "met": met, "applies": applies})
+
+    def speed(s, key, limit_s, label):
+        r = head.get(s)
+        if r is None:
+            return add(f"{s} {label} <= {limit_s * 1000:g} ms", "not run", None)
+        v = r[key]
+        if v is None:
+            return add(f"{s} {label} <= {limit_s * 1000:g} ms", f"no time ({r['status']})", False)
+        ok = v <= limit_s and bool(r["feasible"])
+        add(f"{s} {label} <= {limit_s * 1000:g} ms", f"{_ms(v)} ms"
+            + ("" if r["feasible"] else f" but not feasible ({r['status']})"), ok)
+
+    speed("iterative", "solve_median_s", 0.020, "solve")
+    speed("nlp", "solve_median_s", 0.060, "solve")
+    speed("nlp", "build_s", 0.5, "build")
+    speed("qp", "solve_median_s", 0.040, "solve")
+    it, nl = head.get("iterative"), head.get("nlp")
+    if it and nl and it["solve_median_s"] and nl["solve_median_s"]:
+        ratio = nl["solve_median_s"] / it["solve_median_s"]
+        add("iterative >= 3x faster than the nlp solve", f"{ratio:.2f}x", ratio >= 3)
+    else:
+        add("iterative >= 3x faster than the nlp solve", "not measured", None)
+    for s in ("iterative", "qp"):
+        f = fits.get(s)
+        if f is None or f["p"] is None:
+            add(f"{s} solve time grows no faster than K^1.2", "not measured", None)
+        else:
+            add(f"{s} solve time grows no faster than K^1.2", f"p = {f['p']:.2f} over K = "
+                f"{', '.join(map(str, f['sizes']))}", f["p"] <= 1.2)
+    pert = rep["family"]["perturb_deg"] if rep["family"] else None
+    for s, target in (("nlp", 1.0), ("qp", 1.0), ("iterative", 0.9)):
+        text = f"{s} family success at ±5 deg >= {target:.0%}"
+        r = fam.get(s)
+        if r is None or pert != 5:
+            add(text, "not measured" if r is None else f"family run at ±{pert:g} deg", None)
+        else:
+            add(text, f"{r['successes']}/{r['n']} = {r['success_rate']:.0%}", r["success_rate"] >= target)
+    return out
+
+
+# ---------------------------------------------------------------- text outputs
+
+def _ms(v, digits=None):
+    """Seconds as milliseconds: 1234, 56.7, 8.90, 0.123."""
+    if v is None:
+        return "—"
+    ms = v * 1000
+    if ms == 0:
+        return "0"
+    if ms >= 100:
+        return f"{ms:.0f}"
+    if ms >= 10:
+        return f"{ms:.1f}"
+    if ms >= 0.1:
+        return f"{ms:.2f}"
+    return f"{ms:.2g}"
+
+
+def _g(v, fmt=".3g"):
+    return "—" if v is None else format(v, fmt)
+
+
+def _status(r):
+    if len(r["statuses"]) == 1:
+        return r["status"]
+    return ", ".join(f"{k}×{n}" for k, n in r["statuses"].items())
+
+
+def markdown(rep) -> str:
+    pr, mach, ver, o = rep["problem"], rep["machine"], rep["versions"], rep["options"]
+    L = []
+    L.append(f"## snapopt bench: {pr['model']} / {pr['motion']}, K = {pr['K']} (dt = {pr['sample_time_s']:g} s)")
+    L.append("")
+    L.append(f"{rep['date']} · {mach['cpu']}, {mach['cores']} cores ({mach['usable_cores']} usable), "
+             f"load average {mach['load_average_start']} at start · Python {ver['python']}, numpy {ver['numpy']}, "
+             f"casadi {ver['casadi']}, Ipopt {ver['ipopt']}, osqp {ver['osqp']}")
+    L.append(f"repeat {o['repeat']} after one warm-up{' (--quick)' if o['quick'] else ''}; times in ms; "
+             "solve excludes build; each solver on its defaults"
+             + ("" if not any(o["command_line_solver_options"].values())
+                else f"; command-line options {_compact(o['command_line_solver_options'])}"))
+    L.append("")
+    L.append("### Head to head")
+    L.append("")
+    L.append("| solver | build | solve median | min | max | iterations | status | feasible | max ZMP viol. [mm] "
+             "| max momentum viol. | RMS dev. [deg] | objective | RMS joint acc. [rad/s²] |")
+    L.append("|---|---:|---:|---:|---:|---:|---|---|---:|---:|---:|---:|---:|")
+    for r in rep["head_to_head"]["summary"]:
+        feas = ("yes" if r["feasible"] else "no") if r["feasible_runs"] in (0, r["runs"]) else \
+            f"{r['feasible_runs']}/{r['runs']}"
+        zmp = None if r["max_zmp_violation_m"] is None else r["max_zmp_violation_m"] * 1000
+        L.append(f"| {r['solver']} | {_ms(r['build_s'])} | {_ms(r['solve_median_s'])} | {_ms(r['solve_min_s'])} "
+                 f"| {_ms(r['solve_max_s'])} | {_g(r['iterations'], 'd')} | {_status(r)} | {feas} | {_g(zmp)} "
+                 f"| {_g(r['max_momentum_violation'])} | {_g(r['rms_deviation_deg'])} | {_g(r['objective'], '.4g')} "
+                 f"| {_g(r['rms_joint_acceleration_rad_s2'])} |")
+    notes = [f"{r['solver']}: {r['message']}" for r in rep["head_to_head"]["summary"] if r["message"]]
+    L.extend([""] + [f"- {n}" for n in notes] if notes else [])
+    # scaling
+    sc = rep["scaling"]
+    Ks = sorted({r["K"] for r in sc["summary"]})
+    L += ["", "### Scaling: median solve time [ms] against K (build excluded; * = not feasible)", ""]
+    L.append("| solver | " + " | ".join(f"K = {k}" for k in Ks)
+             + " | p (time ∝ K^p) | p of time per iteration | iterations at each K | build at each K |")
+    L.append("|---|" + "---:|" * len(Ks) + "---:|---:|---|---|")
+    for s in o["solvers"]:
+        by = {r["K"]: r for r in sc["summary"] if r["solver"] == s}
+        cells = [(_ms(by[k]["solve_median_s"]) + ("" if by[k]["feasible_runs"] == by[k]["runs"] else "*"))
+                 for k in Ks]
+        builds = ", ".join(_ms(by[k]["build_s"]) for k in Ks)
+        its = ", ".join(_g(by[k]["iterations"], "d") for k in Ks)
+        f = sc["fits"][s]
+        L.append(f"| {s} | " + " | ".join(cells) + f" | {_g(f['p'], '.2f')} | {_g(f['per_iteration']['p'], '.2f')} "
+                 f"| {its} | {builds} |")
+    # family
+    fam = rep["family"]
+    if fam:
+        L += ["", f"### Robustness family: {fam['n']} motions, every snapshot angle ±{fam['perturb_deg']:g} deg "
+              f"(seed {fam['seed']}), clipped to the limits", ""]
+        warned = [i for i in fam["instances"] if i.get("warnings")]
+        if warned:
+            first = warned[0]["warnings"][0].split(": snapshots: ", 1)[-1]
+            L.append(f"{len(warned)} of the {fam['n']} instances warn when their Problem is made "
+                     f"(e.g. instance {warned[0]['instance']}: {first}); they are solved like the others.")
+            L.append("")
+        if fam["rejected_draws"]:
+            L.append(f"{len(fam['rejected_draws'])} further draw(s) were not valid problems and were drawn again "
+                     f"(e.g. {fam['rejected_draws'][0]['reason'].split(': ', 1)[-1]}).")
+            L.append("")
+        L.append("| solver | success | success rate | median solve | median iterations | median objective "
+                 "| median objective / NLP's (n) | statuses |")
+        L.append("|---|---:|---:|---:|---:|---:|---:|---|")
+        for r in fam["summary"]:
+            rel = ("n/a (nlp not run)" if r["objective_vs_nlp_n"] is None
+                   else f"{_g(r['objective_vs_nlp_median'], '.4g')} ({r['objective_vs_nlp_n']})")
+            L.append(f"| {r['solver']} | {r['successes']}/{r['n']} | {r['success_rate']:.0%} "
+                     f"| {_ms(r['solve_median_s'])} | {_g(r['iterations_median'], 'g')} "
+                     f"| {_g(r['objective_median'], '.4g')} | {rel} "
+                     f"| {', '.join(f'{k} {n}' for k, n in r['statuses'].items())} |")
+        L += ["", "Success = feasible by the evaluator; the ratio is taken over instances where both this solver "
+              "and the NLP are feasible (their count in brackets)."]
+    gl = rep["goals"]
+    if gl and gl[0]["applies"]:
+        L += ["", "### Goals of issue 5 (paper / walk, K = 100)", ""]
+        if o["quick"] or o["repeat"] < 5 or len(rep["scaling"]["summary"]) < 4 * len(o["solvers"]):
+            L += [f"Indicative only: repeat {o['repeat']}, {len(o['sample_times_s'])} sample time(s)"
+                  f"{', family of ' + str(o['family']) if o['family'] else ', no family'}; "
+                  "the goals are meant for the default run.", ""]
+        for g in gl:
+            if g["met"] is None:
+                L.append(f"- {g['goal']}: not measured" + ("" if g["measured"] in ("not run", "not measured")
+                                                           else f" ({g['measured']})"))
+            else:
+                L.append(f"- {g['goal']}: {'met' if g['met'] else 'MISSED'} ({g['measured']})")
+    L.append("")
+    return "\n".join(L) + "\n"
+
+
+def _compact(d) -> str:
+    return "; ".join(f"{s}: {', '.join(f'{k}={v}' for k, v in o.items())}" for s, o in d.items() if o)
+
+
+def to_csv(rep) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(CSV_FIELDS)
+    runs = rep["head_to_head"]["runs"] + rep["scaling"]["runs"] + (rep["family"]["runs"] if rep["family"] else [])
+    for r in runs:
+        row = []
+        for k in CSV_FIELDS:
+            v = r.get(k)
+            if v is None:
+                row.append("")
+            elif isinstance(v, bool):
+                row.append("true" if v else "false")
+            elif isinstance(v, float):
+                row.append(repr(v) if math.isfinite(v) else "")
+            else:
+                row.append(v)
+        w.writerow(row)
+    return buf.getvalue()
+
+
+def _jsonable(o):
+    """numpy to plain Python, NaN/inf to null (no NaN in bench.json), tuple keys never occur."""
+    if isinstance(o, dict):
+        return {str(k): _jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_jsonable(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return _jsonable(o.tolist())
+    if isinstance(o, (bool, np.bool_)):
+        return bool(o)
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (float, np.floating)):
+        f = float(o)
+        return f if math.isfinite(f) else None
+    return o
+
+
+# ---------------------------------------------------------------- figures
+
+def _fig(w, h):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(w, h), dpi=130, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig, path: Path) -> Path:
+    from .atomic import atomic_path
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    return path
+
+
+def _null():
+    from matplotlib.ticker import NullFormatter
+    return NullFormatter()
+
+
+def _log_ticks(axis):
+    """Plain numbers (1, 2, 5, 10, ...) on a log axis instead of 10^x labels."""
+    from matplotlib.ticker import FuncFormatter, LogLocator
+    axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+    axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    axis.set_minor_formatter(_null())
+
+
+def _subtitle(rep) -> str:
+    m = rep["machine"]
+    return f"{rep['problem']['model']} / {rep['problem']['motion']} · {m['cpu']}, {m['cores']} cores · {rep['date'][:10]}"
+
+
+def scaling_figure(rep, path: Path) -> Path:
+    """Log–log median solve time against K per solver, min–max bars, the fitted K^p dashed."""
+    fig = _fig(6.4, 4.2)
+    ax = fig.add_subplot()
+    sc = rep["scaling"]
+    for i, s in enumerate(rep["options"]["solvers"]):
+        rows = sorted((r for r in sc["summary"] if r["solver"] == s), key=lambda r: r["K"])
+        pts = [r for r in rows if r["solve_median_s"]]
+        color = f"C{i}"
+        f = sc["fits"][s]
+        label = f"{s} (p = {f['p']:.2f})" if f["p"] is not None else f"{s} (no fit)"
+        if not pts:
+            ax.plot([], [], color=color, label=f"{s} (no successful timing)")
+            continue
+        K = np.array([r["K"] for r in pts], float)
+        med = np.array([r["solve_median_s"] for r in pts]) * 1000
+        lo = med - np.array([r["solve_min_s"] for r in pts]) * 1000
+        hi = np.array([r["solve_max_s"] for r in pts]) * 1000 - med
+        ax.errorbar(K, med, yerr=[lo, hi], color=color, marker="o", ms=4, lw=1.5, capsize=2, label=label)
+        bad = [r for r in pts if r["feasible_runs"] < r["runs"]]
+        if bad:
+            ax.scatter([r["K"] for r in bad], [r["solve_median_s"] * 1000 for r in bad], s=70,
+                       facecolors="none", edgecolors="C3", zorder=4)
+        if f["p"] is not None:
+            kk = np.geomspace(K.min(), K.max(), 20)
+            ax.plot(kk, np.exp(f["log_c"]) * kk ** f["p"] * 1000, "--", color=color, lw=0.9, alpha=0.8)
+    if any(r["feasible_runs"] < r["runs"] and r["solve_median_s"] for r in sc["summary"]):
+        ax.scatter([], [], s=70, facecolors="none", edgecolors="C3", label="not feasible (some runs)")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    _log_ticks(ax.yaxis)
+    Ks = sorted({r["K"] for r in sc["summary"]})
+    ax.set_xticks(Ks, [str(k) for k in Ks])
+    ax.xaxis.set_minor_formatter(_null())
+    ax.set_xlabel("K (samples)")
+    ax.set_ylabel("median solve time [ms] (build excluded)")
+    ax.set_title(f"solve time against K, dashed: least-squares K^p\n{_subtitle(rep)}", fontsize=9)
+    ax.grid(alpha=0.3, which="major")
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def family_figure(rep, path: Path) -> Path:
+    """Success rate per solver (bars) and the distribution of solve times (dots; x = not feasible)."""
+    fam = rep["family"]
+    solvers = rep["options"]["solvers"]
+    fig = _fig(8.5, 3.8)
+    a1, a2 = fig.subplots(1, 2, width_ratios=[1, 1.6])
+    summ = {r["solver"]: r for r in fam["summary"]}
+    x = np.arange(len(solvers))
+    rates = [100 * summ[s]["success_rate"] for s in solvers]
+    a1.bar(x, rates, color=[f"C{i}" for i in range(len(solvers))])
+    for i, s in enumerate(solvers):
+        a1.text(i, rates[i] + 2, f"{summ[s]['successes']}/{summ[s]['n']}", ha="center", fontsize=8)
+    a1.set_xticks(x, solvers)
+    a1.set_ylim(0, 112)
+    a1.set_ylabel("success rate [%] (feasible by the evaluator)")
+    a1.set_title(f"{fam['n']} motions, ±{fam['perturb_deg']:g} deg, seed {fam['seed']}", fontsize=9)
+    a1.grid(alpha=0.3, axis="y")
+    rng = np.random.default_rng(0)  # horizontal jitter of the dots only
+    any_bad = False
+    for i, s in enumerate(solvers):
+        rows = [r for r in fam["runs"] if r["solver"] == s and r["solve_s"]]
+        if not rows:
+            continue
+        t = np.array([r["solve_s"] for r in rows]) * 1000
+        ok = np.array([bool(r["feasible"]) for r in rows])
+        jx = i + rng.uniform(-0.15, 0.15, len(rows))
+        a2.scatter(jx[ok], t[ok], s=14, color=f"C{i}", alpha=0.8)
+        if (~ok).any():
+            any_bad = True
+            a2.scatter(jx[~ok], t[~ok], s=22, marker="x", color="C3")
+        a2.plot([i - 0.3, i + 0.3], [np.median(t)] * 2, color="k", lw=1.5)
+    if any_bad:
+        a2.scatter([], [], marker="x", color="C3", label="not feasible")
+    a2.plot([], [], color="k", lw=1.5, label="median (all runs)")
+    a2.legend(fontsize=8)
+    a2.set_xticks(x, solvers)
+    a2.set_xlim(-0.6, len(solvers) - 0.4)
+    a2.set_yscale("log")
+    _log_ticks(a2.yaxis)
+    a2.set_ylabel("solve time [ms] (build excluded)")
+    a2.set_title(_subtitle(rep), fontsize=9)
+    a2.grid(alpha=0.3, which="major", axis="y")
+    return _save(fig, path)
