@@ -100,8 +100,6 @@ CASES = {
     "motion_band_negative.toml": ("band", ["must be > 0", "got -0.02"]),
     "motion_band_absolute_zero.toml": ("band_absolute", ["must be > 0", "got 0"]),
     "motion_band_and_band_absolute.toml": ("band", ["either band", "or band_absolute", "not both"]),
-    # a reference whose swing ankle goes below the ground: an error (documented choice)
-    "motion_ankle_below_ground.toml": ("snapshots", ["swing ankle goes below the ground", "mm at t ="]),
 }
 
 
@@ -266,6 +264,58 @@ def test_library_dicts_raise_the_same_way():
         motion_from_dict(snapopt.load_motion(name).to_dict())
 
 
+def _leaves(o, path=""):
+    """(field path as the messages write it, container, key) of every value in a parsed file."""
+    if isinstance(o, dict):
+        for k, v in o.items():
+            p = f"{path}.{k}" if path else k
+            yield p, o, k
+            if isinstance(v, (dict, list)):
+                yield from _leaves(v, p)
+    elif isinstance(o, list):
+        for i, v in enumerate(o):
+            if isinstance(v, (dict, list)):
+                yield from _leaves(v, f"{path}[{i}]")
+            else:
+                yield f"{path}[{i}]", o, i
+
+
+def _kind(v):
+    return "bool" if isinstance(v, bool) else "num" if isinstance(v, (int, float)) else type(v).__name__
+
+
+WRONG = {"str": "text", "num": 1.5, "bool": True, "list": [1, 2], "dict": {"a": 1}}
+
+
+@pytest.mark.parametrize("kind", ["model", "motion"])
+def test_every_field_with_a_wrong_type_is_named(kind):
+    """Every field of the bundled files, given each wrong type in turn: an InputError naming it."""
+    import copy
+    from snapopt.tomlio import read_toml
+    path = DATA / ("models/paper.toml" if kind == "model" else "motions/walk.toml")
+    data = read_toml(path)
+    model = snapopt.load_model("paper")
+    load = (lambda d: model_from_dict(d, "f.toml")) if kind == "model" else (
+        lambda d: motion_from_dict(d, "f.toml", model=model))
+    checked = 0
+    for field, _, _ in list(_leaves(data)):
+        for wrong_kind, wrong in WRONG.items():
+            bad = copy.deepcopy(data)
+            target = next((c, k) for f, c, k in _leaves(bad) if f == field)
+            if _kind(target[0][target[1]]) == wrong_kind:
+                continue
+            if field == "snapshots" or field.endswith(".angles") and wrong_kind == "dict":
+                continue   # a table of the right kind (the whole list; angles with a wrong joint)
+            target[0][target[1]] = copy.deepcopy(wrong)
+            with pytest.raises(InputError) as e:
+                load(bad)
+            named = field.split("[")[0] if field.endswith("]") and "limits" not in field else field
+            assert any(p.startswith(f"f.toml: {named}") or f": {named}" in p for p in e.value.problems), \
+                (field, wrong, e.value.problems)
+            checked += 1
+    assert checked > (200 if kind == "model" else 100)
+
+
 def test_wrong_kind_of_file(capsys):
     walk = DATA / "motions" / "walk.toml"
     paper = DATA / "models" / "paper.toml"
@@ -299,6 +349,36 @@ def test_not_utf8(tmp_path):
     path.write_bytes(b'name = "caf\xe9"\n')
     with pytest.raises(InputError, match=r"latin\.toml: cannot read file: not UTF-8"):
         snapopt.load_model(path)
+
+
+# ---------------------------------------------------------------- swing ankle under the floor
+
+def _crouch_motion(tmp_path) -> Path:
+    """walk with the stance knee bent 40 deg and the swing leg straight: its ankle is in the floor."""
+    text = (DATA / "motions" / "walk.toml").read_text()
+    for old, new in [("knee_st = -8.98", "knee_st = -40"), ("hip_st = 2.83", "hip_st = 35"),
+                     ("hip_sw = -24.67", "hip_sw = -35"), ("knee_sw = 52.95", "knee_sw = 0")]:
+        text = text.replace(old, new)
+    path = tmp_path / "crouch.toml"
+    path.write_text(text)
+    return path
+
+
+def test_ankle_below_ground_is_a_warning(tmp_path, capsys):
+    """Documented choice (docs/formats.md, docs/errors.md): a warning, one line, and the run goes on."""
+    from snapopt.problem import GroundWarning
+    path = _crouch_motion(tmp_path)
+    with pytest.warns(GroundWarning, match=r"crouch\.toml: snapshots: the interpolated swing ankle goes below the ground"):
+        p = snapopt.Problem("paper", path)
+    assert len(p.warnings) == 1
+    code, _, err = cli(["solve", "--motion", path, "--out", tmp_path / "o", "--no-plots", "--max-iter", "3"], capsys)
+    assert code in (0, 3)
+    assert err.splitlines() == [f"warning: {p.warnings[0]}"]
+    import json
+    saved = json.loads((tmp_path / "o" / "solution.json").read_text())
+    assert saved["warnings"] == p.warnings
+    code, out, err = cli(["check", path], capsys)
+    assert code == 0 and err.splitlines() == [f"warning: {p.warnings[0]}"] and "valid for model 'paper'" in out
 
 
 # ---------------------------------------------------------------- command-line input

@@ -97,18 +97,17 @@ def test_zmp_of_a_static_posture_is_the_cm_x(mq, dt, samples):
 
 
 @SETTINGS
-@given(st.integers(1, 6).flatmap(lambda N: st.tuples(
-    st.lists(st.floats(0.05, 20, **finite), min_size=N, max_size=N),
-    st.lists(st.floats(-2, 2, **finite), min_size=6 * N, max_size=6 * N),
+@given(st.tuples(st.integers(1, 6), st.integers(3, 8)).flatmap(lambda NK: st.tuples(
+    st.lists(st.floats(0.05, 20, **finite), min_size=NK[0], max_size=NK[0]),
+    st.lists(st.floats(-2, 2, **finite), min_size=2 * NK[1] * NK[0], max_size=2 * NK[1] * NK[0]),
     st.floats(0.001, 0.1, **finite),
     st.floats(-10, 10, **finite), st.floats(-10, 10, **finite))))
 def test_momentum_is_unchanged_by_a_uniform_velocity(args):
     masses, pos, dt, vx, vz = args
     w = np.array(masses)
     N = len(w)
-    xz = np.array(pos).reshape(2, 3, N)                  # a random trajectory of 3 samples
-    x, z = xz
-    t = np.arange(3)[:, None] * dt
+    x, z = np.array(pos).reshape(2, -1, N)               # a random trajectory of K+1 samples
+    t = np.arange(x.shape[0])[:, None] * dt
     h = physics.momentum_trajectory(x, z, w, dt)
     h_moved = physics.momentum_trajectory(x + vx * t, z + vz * t, w, dt)
     scale = w.sum() * 4 * (4 / dt + abs(vx) + abs(vz))   # size of the terms that cancel

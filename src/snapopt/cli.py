@@ -7,11 +7,16 @@ written); 2 bad input or usage (one line naming the file and field; nothing writ
 from __future__ import annotations
 
 import argparse
+import math
+import os
+import shutil
+import signal
 import sys
 import tempfile
+import warnings
 from pathlib import Path
 
-from .errors import InputError
+from .errors import InputError, one_line
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_INFEASIBLE, EXIT_INTERRUPT = 0, 1, 2, 3, 130
 
@@ -57,7 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("solve", help="solve a model + motion and write the solution and figures")
     s.add_argument("--solver", default="iterative", help="iterative (default), nlp or qp")
-    s.add_argument("--model", default="paper", help="bundled model name or a model TOML file")
+    s.add_argument("--model", default=None,
+                   help="bundled model name or a model TOML file (default: the motion's model, else paper)")
     s.add_argument("--motion", default=None,
                    help="bundled motion name or a motion TOML file (default: the model's default_motion)")
     s.add_argument("--sample-time", type=float, default=None, help="override the motion's sample_time [s]")
@@ -99,6 +105,8 @@ def _verbosity(p):
 def prepare_out(path) -> Path:
     """Create the output folder and prove it is writable (InputError otherwise)."""
     out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out}: exists and is a file, not a folder")
     try:
         out.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryFile(dir=out):
@@ -106,6 +114,39 @@ def prepare_out(path) -> Path:
     except OSError as e:
         raise InputError(f"--out {out}: cannot write there: {e.strerror or e}") from None
     return out
+
+
+def _missing_dirs(path) -> list[Path]:
+    """The folders of ``path`` that do not exist yet, deepest first (to remove them after a failure)."""
+    out, missing = Path(path).absolute(), []
+    while not out.exists() and out != out.parent:
+        missing.append(out)
+        out = out.parent
+    return missing
+
+
+def _remove_empty(dirs) -> None:
+    for d in dirs:
+        try:
+            d.rmdir()
+        except OSError:
+            break
+
+
+def _publish(files, out: Path) -> list[Path]:
+    """Move the finished files from the staging folder into ``out`` (renames; Ctrl-C held back)."""
+    block = hasattr(signal, "pthread_sigmask")
+    if block:
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        final = []
+        for f in files:
+            os.replace(f, out / f.name)
+            final.append(out / f.name)
+        return final
+    finally:
+        if block:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def solver_options(args) -> dict:
@@ -132,23 +173,103 @@ def solver_options(args) -> dict:
     return opts
 
 
+def _resolve_ref(value, kind: str, owner: str, field: str) -> Path:
+    """A model or motion named inside another file (``model``, ``default_motion``).
+
+    A relative path is looked up beside ``owner`` first; a bad name is reported as that
+    file's field.
+    """
+    from .tomlio import resolve
+    text = str(value)
+    if owner and not owner.startswith("<") and not Path(text).is_absolute():
+        beside = Path(owner).parent / text
+        if beside.is_file():
+            return beside
+    try:
+        return resolve(text, kind)
+    except InputError as e:
+        raise InputError(f"{owner}: {field}: {e}") from None
+
+
+def check_sample_time(sample_time, motion) -> None:
+    """The --sample-time override against the motion it applies to."""
+    from .motion import MAX_SAMPLES
+    if sample_time is None:
+        return
+    dt = float(sample_time)
+    if not math.isfinite(dt) or dt <= 0:
+        raise InputError(f"--sample-time: must be a finite number > 0, got {sample_time:g}")
+    if dt > motion.duration:
+        raise InputError(f"--sample-time: {dt:g} s is larger than the duration {motion.duration:g} s "
+                         f"of motion {motion.name!r}")
+    if motion.duration / dt > MAX_SAMPLES:
+        raise InputError(f"--sample-time: {dt:g} s over {motion.duration:g} s gives "
+                         f"{motion.duration / dt:.3g} samples; at most {MAX_SAMPLES} are allowed")
+
+
 def load_problem(model_arg, motion_arg, sample_time=None):
+    """The Problem for ``--model`` and ``--motion``.
+
+    Without ``--model`` the motion's own ``model`` field is used (else ``paper``); without
+    ``--motion`` the model's ``default_motion`` (else ``walk``).
+    """
     from .model import load_model
+    from .motion import load_motion
+    motion = load_motion(motion_arg) if motion_arg is not None else None
+    if model_arg is not None:
+        model = load_model(model_arg)
+    elif motion is not None and motion.model:
+        model = load_model(_resolve_ref(motion.model, "models", motion.source, "model"))
+    else:
+        model = load_model("paper")
+    if motion is None:
+        name = model.default_motion or "walk"
+        motion = load_motion(_resolve_ref(name, "motions", model.source, "default_motion")
+                             if model.default_motion else name)
+    check_sample_time(sample_time, motion)
+    return make_problem(model, motion, sample_time=sample_time)
+
+
+def make_problem(model, motion, sample_time=None):
+    """``Problem(model, motion)`` with its warnings kept in ``problem.warnings`` only (the
+    command prints each as one ``warning:`` line, after all input is validated)."""
     from .problem import Problem
-    model = load_model(model_arg)
-    motion = motion_arg or model.default_motion or "walk"
-    return Problem(model, motion, sample_time=sample_time)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        return Problem(model, motion, sample_time=sample_time)
+
+
+def print_warnings(problem) -> None:
+    for w in getattr(problem, "warnings", []):
+        print(f"warning: {w}", file=sys.stderr)
 
 
 def cmd_solve(args) -> int:
+    """Validate everything, solve, then write every file into a staging folder inside ``--out``
+    and move them in at the end: an interrupted or failed run leaves no partial files."""
     import snapopt
     problem = load_problem(args.model, args.motion, args.sample_time)
     opts = solver_options(args)
+    created = _missing_dirs(args.out)
     out = prepare_out(args.out)
-    sol = snapopt.solve(problem, solver=args.solver, **opts)
-    files = sol.save(out)
-    if not args.no_plots:
-        files += snapopt.plot.report(sol, out, animate=args.animate)
+    print_warnings(problem)
+    stage = None
+    try:
+        with warnings.catch_warnings():
+            if not args.verbose:  # a hard problem's overflow warnings say nothing the status does not
+                warnings.simplefilter("ignore", RuntimeWarning)
+            sol = snapopt.solve(problem, solver=args.solver, **opts)
+        stage = Path(tempfile.mkdtemp(prefix=".snapopt-", dir=out))
+        files = sol.save(stage)
+        if not args.no_plots:
+            files += snapopt.plot.report(sol, stage, animate=args.animate)
+        files = _publish(files, out)
+    except BaseException:
+        if stage is not None:
+            shutil.rmtree(stage, ignore_errors=True)
+        _remove_empty(created)
+        raise
+    shutil.rmtree(stage, ignore_errors=True)
     if not args.quiet:
         print(sol.summary())
         if sol.message:
@@ -179,15 +300,37 @@ def cmd_list(args) -> int:
     return EXIT_OK
 
 
+_MODEL_MARKS = ("links", "masses", "foot", "swing_ankle", "H", "default_motion")
+_MOTION_MARKS = ("snapshots", "duration", "sample_time", "V", "band", "band_absolute", "interpolation")
+
+
+def file_kind(data: dict, path) -> str:
+    """"model" or "motion", from the keys a parsed file has."""
+    if "links" in data:
+        return "model"
+    if "snapshots" in data:
+        return "motion"
+    m = sum(k in data for k in _MODEL_MARKS)
+    n = sum(k in data for k in _MOTION_MARKS)
+    if m == n == 0:
+        raise InputError(f"{path}: neither a model (links, masses, foot) nor a motion "
+                         "(snapshots, duration): nothing to check")
+    return "model" if m > n else "motion"
+
+
 def cmd_check(args) -> int:
+    """Print what a model or motion file holds, or every problem in it (one per line, exit 2)."""
+    from .errors import Problems
     from .model import load_model, model_from_dict
     from .motion import motion_from_dict
     from .tomlio import read_toml
     path = Path(args.file)
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder, not a model or motion file")
     if not path.is_file():
         raise InputError(f"{path}: file not found")
     data = read_toml(path)
-    kind = "model" if "links" in data or "masses" in data else "motion"
+    kind = file_kind(data, path)
     try:
         if kind == "model":
             m = model_from_dict(data, source=str(path))
@@ -195,19 +338,33 @@ def cmd_check(args) -> int:
                   f"({', '.join(m.joints)}), {len(m.masses)} masses, {m.total_mass:g} kg, H {m.H:g} m, "
                   f"foot [-{m.heel:g}, {m.toe:g}] m, swing ankle at the end of {m.swing_ankle!r}")
         else:
-            mo = motion_from_dict(data, source=str(path))
-            model_arg = args.model or mo.model
+            pr = Problems(str(path))
+            model = None
+            if args.model:
+                model = load_model(args.model)
+            elif isinstance(data.get("model"), str) and data["model"].strip():
+                try:
+                    model = load_model(_resolve_ref(data["model"], "models", str(path), "model"))
+                except InputError as e:
+                    pr.extend(e)
+            try:
+                mo = motion_from_dict(data, source=str(path), model=model)
+            except InputError as e:
+                pr.extend(e)
+            pr.raise_if_any()
             msg = (f"{path}: motion {mo.name!r}: {len(mo.snapshots)} snapshots over {mo.duration:g} s, "
                    f"dt {mo.sample_time:g} s, V {mo.V:g} m/s, band {mo.band:g} ({mo.band_kind}), "
                    f"{mo.interpolation} interpolation")
-            if model_arg:
-                from .problem import Problem
-                p = Problem(load_model(model_arg), mo)
+            if model is not None:
+                p = make_problem(model, mo)
+                print_warnings(p)
                 msg += f"; valid for model {p.model.name!r} (K = {p.K})"
+            else:
+                msg += "; no model given (use --model, or a model field) so the joints were not checked"
             print(msg)
     except InputError as e:
         for line in e.problems:
-            print(line, file=sys.stderr)
+            print(f"error: {line}", file=sys.stderr)
         return EXIT_INPUT
     return EXIT_OK
 
@@ -236,12 +393,12 @@ def main(argv=None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_INPUT
     except KeyboardInterrupt:
-        print("interrupted: stopped, no partial files written", file=sys.stderr)
+        print("interrupted (Ctrl-C): stopped, no partial files written", file=sys.stderr)
         return EXIT_INTERRUPT
     except SystemExit as e:  # argparse --help
         return int(e.code or 0)
     except Exception as e:  # noqa: BLE001 - the one place that turns a bug into exit 1
-        if argv is None and "-v" in sys.argv or argv is not None and "-v" in argv:
+        if {"-v", "--verbose"} & set(sys.argv[1:] if argv is None else argv):
             raise
-        print(f"internal error: {type(e).__name__}: {e} (run with -v for the traceback)", file=sys.stderr)
+        print(f"internal error: {type(e).__name__}: {one_line(e)} (run with -v for the traceback)", file=sys.stderr)
         return EXIT_INTERNAL

@@ -47,16 +47,20 @@ def kind(v) -> str:
 
 
 def _short(v, limit: int = 40) -> str:
-    r = repr(v)
+    if isinstance(v, bool):
+        r = "true" if v else "false"
+    elif isinstance(v, numbers.Integral):
+        r = str(int(v))
+    elif isinstance(v, numbers.Real):
+        r = repr(float(v))
+    else:
+        r = repr(v)
     return r if len(r) <= limit else r[: limit - 3] + "..."
 
 
 def is_number(v) -> bool:
-    return isinstance(v, numbers.Real) and not isinstance(v, bool) and not _is_np_bool(v)
-
-
-def _is_np_bool(v) -> bool:
-    return type(v).__name__ == "bool_"
+    """A real number (numpy scalars too), not a boolean."""
+    return isinstance(v, numbers.Real) and not isinstance(v, bool)
 
 
 @dataclass

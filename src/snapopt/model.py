@@ -213,6 +213,7 @@ def model_from_dict(data: dict, source: str = "<dict>") -> Model:
         offset = pr.number(t, "offset", w, required=False, default=0.0)
         attach = _attach(pr, t, w)
         lim = _limits(pr, t, w, jointed="joint" in t)
+        listed_before = set(seen_links)
         if lname is not None:
             if lname == "ground":
                 pr.add(f"{w}.name", "\"ground\" is reserved (it is the root links' parent)")
@@ -223,7 +224,7 @@ def model_from_dict(data: dict, source: str = "<dict>") -> Model:
             if joint in seen_joints:
                 pr.add(f"{w}.joint", f"duplicate joint name {joint!r}")
             seen_joints.add(joint)
-        if parent is not None and parent != "ground" and (parent not in seen_links or parent == lname):
+        if parent is not None and parent != "ground" and parent not in listed_before:
             cycle = _cycle(lname, parent_of) if lname is not None else None
             if cycle is not None:
                 if frozenset(cycle) not in cycles:

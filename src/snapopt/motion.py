@@ -5,7 +5,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import InputError, Problems, did_you_mean
+from .errors import InputError, Problems, did_you_mean, kind
 from .tomlio import read_toml, resolve
 
 _MOTION_KEYS = ("name", "model", "description", "duration", "sample_time", "V", "band",
@@ -13,6 +13,7 @@ _MOTION_KEYS = ("name", "model", "description", "duration", "sample_time", "V", 
 _SNAP_KEYS = ("t", "angles")
 INTERPOLATIONS = ("cubic", "pchip", "linear")
 HEIGHTS = ("stature", "cm")
+MAX_SAMPLES = 100_000  # K = duration / sample_time at most
 
 
 @dataclass(frozen=True)
@@ -60,22 +61,29 @@ class Motion:
     def check_against(self, model) -> None:
         """Check that the snapshots name exactly the model's joints, inside their limits."""
         pr = Problems(self.source)
-        joints = model.joints
-        lim = dict(zip(joints, model.limits))
-        for i, s in enumerate(self.snapshots):
-            w = f"snapshots[{i}].angles"
-            for k, v in s.angles.items():
-                if k not in lim:
-                    pr.add(f"{w}.{k}", f"unknown joint for model {model.name!r}{did_you_mean(k, joints)}")
-                else:
-                    lo, hi = lim[k]
-                    if not lo - 1e-12 <= v <= hi + 1e-12:
-                        pr.add(f"{w}.{k}", f"{math.degrees(v):g} deg is outside the joint limits "
-                               f"[{math.degrees(lo):g}, {math.degrees(hi):g}]")
-            missing = [j for j in joints if j not in s.angles]
-            if missing:
-                pr.add(w, f"missing joint(s) {', '.join(missing)}")
+        _check_snapshots(pr, list(enumerate(self.snapshots)), model)
         pr.raise_if_any()
+
+
+def _check_snapshots(pr: Problems, snaps, model) -> None:
+    """Each snapshot (index in the file, Snapshot) names every joint of ``model``, inside its limits."""
+    joints = model.joints
+    lim = dict(zip(joints, model.limits))
+    for i, s in snaps:
+        w = f"snapshots[{i}].angles"
+        for k, v in s.angles.items():
+            if k not in lim:
+                pr.add(f"{w}.{k}", f"unknown joint: model {model.name!r} has no joint {k!r}"
+                       f"{did_you_mean(k, joints)}")
+            else:
+                lo, hi = lim[k]
+                if not lo - 1e-12 <= v <= hi + 1e-12:
+                    pr.add(f"{w}.{k}", f"{math.degrees(v):g} deg is outside the joint limits "
+                           f"[{math.degrees(lo):g}, {math.degrees(hi):g}] of model {model.name!r}")
+        missing = [j for j in joints if j not in s.angles]
+        if missing:
+            pr.add(w, f"missing joint{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
+                   f"(every snapshot gives every joint of model {model.name!r})")
 
 
 def load_motion(name_or_path: str | Path) -> Motion:
@@ -86,47 +94,65 @@ def load_motion(name_or_path: str | Path) -> Motion:
     return motion_from_dict(read_toml(path), source=str(path))
 
 
-def motion_from_dict(data: dict, source: str = "<dict>") -> Motion:
-    """Validate a parsed motion table; raise InputError listing every problem."""
+def motion_from_dict(data: dict, source: str = "<dict>", model=None) -> Motion:
+    """Validate a parsed motion table; raise InputError listing every problem.
+
+    With ``model`` (a Model), the snapshots are also checked against its joints and limits
+    (as ``Motion.check_against`` does), so that one error lists every problem.
+    """
     pr = Problems(source)
+    if not isinstance(data, dict):
+        raise InputError(f"{source}: expected a table at top level, got {kind(data)}")
+    if "snapshots" not in data and ("links" in data or "masses" in data):
+        raise InputError(f"{source}: this looks like a model file (it has links/masses), "
+                         "not a motion file")
     pr.unknown_keys(data, _MOTION_KEYS, "")
     name = pr.string(data, "name", "")
-    model = pr.string(data, "model", "", required=False)
+    pr.string(data, "description", "", required=False)
+    model_name = pr.string(data, "model", "", required=False)
     duration = pr.number(data, "duration", "", positive=True)
     dt = pr.number(data, "sample_time", "", required=False, default=0.01, positive=True)
-    if dt is not None and duration is not None and dt > duration:
-        pr.add("sample_time", f"{dt:g} s is larger than the duration {duration:g} s")
+    if dt is not None and duration is not None:
+        if dt > duration:
+            pr.add("sample_time", f"{dt:g} s is larger than the duration {duration:g} s")
+        elif duration / dt > MAX_SAMPLES:
+            pr.add("sample_time", f"{dt:g} s over {duration:g} s gives {duration / dt:.3g} samples; "
+                   f"at most {MAX_SAMPLES} are allowed")
     V = pr.number(data, "V", "", required=False, default=0.0, nonneg=True)
     interp = pr.string(data, "interpolation", "", required=False, default="cubic", choices=INTERPOLATIONS)
     height = pr.string(data, "height", "", required=False, default="stature", choices=HEIGHTS)
     if "band" in data and "band_absolute" in data:
         pr.add("band", "give either band (normalised) or band_absolute (kg m^2/s), not both")
     if "band_absolute" in data:
-        band, kind = pr.number(data, "band_absolute", "", positive=True), "absolute"
+        band, kind_ = pr.number(data, "band_absolute", "", positive=True), "absolute"
     else:
-        band, kind = pr.number(data, "band", "", required=False, default=0.02, positive=True), "normalized"
+        band, kind_ = pr.number(data, "band", "", required=False, default=0.02, positive=True), "normalized"
         if V is not None and V <= 0:
-            pr.add("V", "a normalised band needs a walking speed V > 0 (h_n = h_C/(M*H*V)); "
-                   "give V, or band_absolute in kg m^2/s")
-    snaps: list[Snapshot] = []
-    raw_snaps = pr.table_list(data, "snapshots")
-    if "snapshots" in data and len(raw_snaps) < 2:
-        pr.add("snapshots", f"need at least 2 snapshots, got {len(raw_snaps)}")
+            pr.add("V", ("missing: " if "V" not in data else "") +
+                   "a normalised band needs a walking speed V > 0 (h_n = h_C/(M*H*V)); "
+                   "give V in m/s, or band_absolute in kg m^2/s")
+    snaps: list[tuple[int, Snapshot]] = []
+    raw_snaps = pr.tables(data, "snapshots")
+    if isinstance(data.get("snapshots"), (list, tuple)) and len(data["snapshots"]) < 2:
+        pr.add("snapshots", f"need at least 2 snapshots, got {len(data['snapshots'])}")
     prev = None
-    for i, s in enumerate(raw_snaps):
+    times_ok = bool(raw_snaps) and duration is not None
+    for i, s in raw_snaps:
         w = f"snapshots[{i}]"
         pr.unknown_keys(s, _SNAP_KEYS, w)
         t = pr.number(s, "t", w)
-        if t is not None:
+        if t is None:
+            times_ok = False
+        else:
             if duration is not None and not 0.0 <= t <= duration + 1e-12:
-                pr.add(f"{w}.t", f"{t:g} s lies outside [0, duration = {duration:g}]")
+                pr.add(f"{w}.t", f"{t:g} s lies outside [0, duration = {duration:g} s]")
+                times_ok = False
             if prev is not None and t <= prev:
-                pr.add(f"{w}.t", f"times must be strictly increasing ({t:g} after {prev:g})")
+                pr.add(f"{w}.t", f"times must be strictly increasing ({t:g} s after {prev:g} s)")
+                times_ok = False
             prev = t
-        ang = s.get("angles")
-        if not isinstance(ang, dict):
-            pr.add(f"{w}.angles", "missing required table of joint angles in degrees"
-                   if ang is None else f"expected a table, got {type(ang).__name__}")
+        ang = pr.table(s, "angles", w, what="[snapshots.angles] of joint angles in degrees")
+        if ang is None:
             continue
         angles = {}
         for k in ang:
@@ -134,13 +160,15 @@ def motion_from_dict(data: dict, source: str = "<dict>") -> Motion:
             if v is not None:
                 angles[k] = math.radians(v)
         if t is not None and len(angles) == len(ang):
-            snaps.append(Snapshot(t, angles))
-    if raw_snaps and duration is not None and not pr.items:
-        ts = [s.t for s in snaps]
+            snaps.append((i, Snapshot(t, angles)))
+    if times_ok and len(raw_snaps) >= 2:
+        ts = [s[1].get("t") for s in raw_snaps]
         if abs(ts[0]) > 1e-9 or abs(ts[-1] - duration) > 1e-9:
             pr.add("snapshots", f"the first snapshot must be at t = 0 and the last at t = duration "
-                   f"({duration:g} s); got {ts[0]:g} and {ts[-1]:g}")
+                   f"({duration:g} s); got {ts[0]:g} s and {ts[-1]:g} s")
+    if model is not None:
+        _check_snapshots(pr, snaps, model)
     pr.raise_if_any()
-    return Motion(name=name, duration=duration, snapshots=tuple(snaps), sample_time=dt, V=V,
-                  band=band, band_kind=kind, height=height, interpolation=interp, model=model,
-                  source=source, raw=data)
+    return Motion(name=name, duration=duration, snapshots=tuple(s for _, s in snaps), sample_time=dt,
+                  V=V, band=band, band_kind=kind_, height=height, interpolation=interp,
+                  model=model_name, source=source, raw=data)
