@@ -259,7 +259,9 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
         else:
             worse += 1
         if worse >= o["diverge_window"] and score > 2 * best:
-            status, message = "failed", f"diverging: violation grew for {worse} iterations"
+            status = "failed"
+            message = (f"diverging: no new best for {worse} iterations and the violation is now "
+                       f"{score / best:.3g} times its best")
             break
         if it >= o["max_iter"]:
             break
