@@ -13,6 +13,12 @@ path and dt.  Constraints g, all from physics.casadi_functions (the shared defin
 
 Objective: sum_k ||W(theta^k - theta_ref^k)||^2 + lambda sum_k ||(Δ²theta^k)/dt^2||^2, the
 same function as Problem.objective.
+
+Besides the whole-trajectory expressions (``x``, ``p``, ``f``, ``g``), ``stage`` is the same
+program cut per interior sample k: an SX Function of (theta^{k-1}, theta^k, theta^{k+1}) and
+sample k's parameters that returns sample k's objective term f_k and its five constraints
+g_k, so that f = sum_k f_k and g = [g_1; ...; g_{K-1}].  The NLP backend differentiates
+this small Function once and maps the derivatives over the samples (issue 3).
 """
 from __future__ import annotations
 
@@ -24,6 +30,7 @@ from .problem import Problem
 
 ANKLE_BOX_MM = 0.5
 BIG = 1e19
+NG_PER = 5  # constraints per interior sample: zmp_lo, zmp_hi, h/band, ankle_x, ankle_z
 
 
 class Formulation:
@@ -47,30 +54,49 @@ class Formulation:
         Fz, mMy = fns["zmp"].map(K - 1)(X[:, :-2], X[:, 1:-1], X[:, 2:], Z[:, :-2], Z[:, 1:-1],
                                         Z[:, 2:], dt)
         h = fns["hc"].map(K - 1)(X[:, 1:-1], X[:, 2:], Z[:, 1:-1], Z[:, 2:], dt)
-        Mg = float(pb.w.sum()) * physics.G
-        g_lo = (mMy - lo * Fz) / Mg
-        g_hi = (hi * Fz - mMy) / Mg
-        g_h = h / band
-        g_a = (A[:, 1:-1] - aref) * 1000.0
         # interleave per sample: [zmp_lo, zmp_hi, h, ankle_x, ankle_z] for k = 1..K-1
-        G = ca.vertcat(g_lo, g_hi, g_h, g_a)
-        self.ng_per = 5
+        G = _constraints(pb, Fz, mMy, h, A[:, 1:-1], lo, hi, band, aref)
+        self.ng_per = NG_PER
         g = ca.reshape(G, -1, 1)
-        W = ca.DM(pb.weights)
-        dev = (Q[:, 1:-1] - qref[:, 1:-1]) * ca.repmat(W, 1, K - 1)
-        acc = (Q[:, 2:] - 2 * Q[:, 1:-1] + Q[:, :-2]) / dt**2
-        f = ca.sumsqr(dev) + pb.smoothness * ca.sumsqr(acc)
+        f = _objective(pb, Q[:, :-2], Q[:, 1:-1], Q[:, 2:], qref[:, 1:-1], dt)
         self.x, self.g, self.f = x, g, f
         self.p = ca.vertcat(ca.reshape(qref, -1, 1), lo.T, hi.T, band, ca.reshape(aref, -1, 1), dt)
         self.lbg = np.tile([0.0, 0.0, -1.0, -ANKLE_BOX_MM, -ANKLE_BOX_MM], K - 1)
         self.ubg = np.tile([BIG, BIG, 1.0, ANKLE_BOX_MM, ANKLE_BOX_MM], K - 1)
         self.lbx = np.tile(pb.limits[:, 0], K - 1)
         self.ubx = np.tile(pb.limits[:, 1], K - 1)
+        self.n_p = int(self.p.shape[0])
+        self.stage = _stage_function(pb, fns)
+
+    # ---- symbolic helpers (work on SX, MX or numbers) ----
+    def unpack(self, p):
+        """Split a parameter vector ``p`` into (q_ref [n, K+1], lo [1, K-1], hi [1, K-1], band,
+        ankle_ref [2, K-1], dt), the layout of ``params``."""
+        n, K, m = self.n, self.K, self.K - 1
+        o = 0
+        qref = ca.reshape(p[o:o + n * (K + 1)], n, K + 1)
+        o += n * (K + 1)
+        lo = p[o:o + m].T
+        o += m
+        hi = p[o:o + m].T
+        o += m
+        band = p[o]
+        o += 1
+        aref = ca.reshape(p[o:o + 2 * m], 2, m)
+        o += 2 * m
+        return qref, lo, hi, band, aref, p[o]
+
+    def stage_args(self, x, p):
+        """The arguments of ``stage.map(K-1)`` for variables ``x`` and parameters ``p``:
+        column k-1 of each is sample k's input."""
+        qref, lo, hi, band, aref, dt = self.unpack(p)
+        Q = ca.horzcat(qref[:, 0], ca.reshape(x, self.n, self.K - 1), qref[:, self.K])
+        return [Q[:, :-2], Q[:, 1:-1], Q[:, 2:], qref[:, 1:-1], lo, hi, band, aref, dt]
 
     # ---- numeric helpers ----
     def params(self, pb: Problem) -> np.ndarray:
         """The parameter vector p of ``pb`` (same shape as the one this was built for)."""
-        return np.concatenate([pb.q_ref.T.ravel(order="F").reshape(-1) if False else pb.q_ref.ravel(),
+        return np.concatenate([pb.q_ref.ravel(),  # sample by sample = q_ref [n, K+1] column-major
                                pb.zmp_lower[1:-1], pb.zmp_upper[1:-1], [pb.band],
                                pb.ankle_ref[1:-1].ravel(), [pb.dt]])
 
@@ -83,3 +109,39 @@ class Formulation:
         q = pb.q_ref.copy()
         q[1:-1] = np.asarray(x).reshape(self.K - 1, self.n)
         return q
+
+
+def _constraints(pb: Problem, Fz, mMy, h, ankle, lo, hi, band, aref):
+    """The five scaled constraint rows [zmp_lo; zmp_hi; h/band; ankle_x mm; ankle_z mm], one
+    column per sample (one sample or all of them)."""
+    Mg = float(pb.w.sum()) * physics.G
+    return ca.vertcat((mMy - lo * Fz) / Mg, (hi * Fz - mMy) / Mg, h / band, (ankle - aref) * 1000.0)
+
+
+def _objective(pb: Problem, qm, q, qp, qref, dt):
+    """sum ||W(q - q_ref)||^2 + lambda ||(qp - 2q + qm)/dt^2||^2 over the columns (samples)."""
+    W = ca.repmat(ca.DM(pb.weights), 1, q.shape[1])
+    return ca.sumsqr((q - qref) * W) + pb.smoothness * ca.sumsqr((qp - 2 * q + qm) / dt**2)
+
+
+STAGE_INPUTS = ["q_prev", "q", "q_next", "q_ref", "zmp_lower", "zmp_upper", "band", "ankle_ref", "dt"]
+
+
+def _stage_function(pb: Problem, fns: dict) -> ca.Function:
+    """Sample k's objective term and constraints, from the same physics Functions as ``g``.
+
+    stage(q_prev[n], q[n], q_next[n], q_ref[n], lo, hi, band, ankle_ref[2], dt) -> (f_k, g_k[5]),
+    f_k = ||W(q - q_ref)||^2 + lambda ||(q_next - 2 q + q_prev)/dt^2||^2.
+    """
+    n = pb.n
+    qm, q, qp, qr = (ca.SX.sym(s, n) for s in ("q_prev", "q", "q_next", "q_ref"))
+    lo, hi, band, dt = (ca.SX.sym(s) for s in ("zmp_lower", "zmp_upper", "band", "dt"))
+    aref = ca.SX.sym("ankle_ref", 2)
+    xm, zm, _ = fns["fk"](qm)
+    x, z, a = fns["fk"](q)
+    xp, zp, _ = fns["fk"](qp)
+    Fz, mMy = fns["zmp"](xm, x, xp, zm, z, zp, dt)
+    h = fns["hc"](x, xp, z, zp, dt)
+    g = _constraints(pb, Fz, mMy, h, a, lo, hi, band, aref)
+    f = _objective(pb, qm, q, qp, qr, dt)
+    return ca.Function("stage", [qm, q, qp, qr, lo, hi, band, aref, dt], [f, g], STAGE_INPUTS, ["f", "g"])

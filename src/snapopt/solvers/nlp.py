@@ -1,0 +1,381 @@
+"""The NLP backend (issue 3): the Problem as a nonlinear program, solved by Ipopt via CasADi.
+
+The program is ``formulation.Formulation`` (variables theta^1..theta^{K-1}, ZMP bound in
+moment form, momentum band, swing ankle in a ±0.5 mm box per axis, joint limits as variable
+bounds; objective = ``Problem.objective``). Ipopt and MUMPS ship inside the casadi wheel.
+
+Build once, solve many:
+
+- ``Formulation.stage`` (sample k's objective term and five constraints, an SX Function
+  built from the physics definitions) is differentiated once with SX AD: its Jacobian and
+  the exact Hessian of its Lagrangian, two small SX Functions with common-subexpression
+  elimination. Both are ``map``-ped over the K-1 interior samples and scattered into the
+  global sparse Jacobian/Hessian by constant 0/1 sparse matrices, and handed to ``nlpsol``
+  as ``jac_g`` and ``hess_lag``. Nothing is differentiated over the whole trajectory, which
+  is what made the plain ``nlpsol`` build take ~1.5 s.
+- The reference, ZMP bounds, band, swing-ankle path and dt enter through ``p``; the bounds
+  ``lbx/ubx/lbg/ubg`` are passed per solve. The derivatives are cached by
+  ``Problem.shape_key`` (model, K, weights, smoothness): a new motion of the same shape
+  reuses them. ``BUILD_COUNT`` counts the builds.
+- Ipopt instances are cheap once the derivatives exist (~10 ms); one is kept per shape and
+  per option set (the warm-start options are Ipopt options, fixed at creation).
+"""
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+import scipy.sparse as sps
+
+from ..errors import InputError
+from ..formulation import NG_PER, Formulation
+from ..problem import Problem
+from ..solution import Solution
+
+BUILD_COUNT = 0          # derivative builds in this process (one per new problem shape)
+SOLVER_COUNT = 0         # Ipopt instances created in this process
+MAP_THREADS = 1          # >1: evaluate the mapped stage derivatives on that many threads
+_CACHE: dict = {}        # shape_key -> _Built
+_CACHE_SIZE = 8
+
+OPTIONS = ("max_iter", "warm_start", "ipopt_options", "verbose")
+DEFAULT_MAX_ITER = 200
+
+# This backend's Ipopt settings; the user's ipopt_options override any of them.
+# - Feasibility: Ipopt's default constr_viol_tol (1e-4) equals the evaluator's tolerance in
+#   the constraints' units (m of ZMP x F_z/Mg, fraction of the band, mm of ankle error), so
+#   ask for 1e-6, also at the "acceptable" level, so that a converged point passes the
+#   evaluator with margin.
+# - tol 1e-6 (Ipopt: 1e-8): 7 instead of 11 iterations on paper/walk, for an objective 0.1 %
+#   above the tight optimum. Pass tol=1e-8 for the tight one.
+# - mu_strategy adaptive, no gradient scaling (formulation.py scales the constraints to O(1))
+#   and small initial bound multipliers/pushes (the reference is close to the optimum) took
+#   the fewest iterations on the bundled problems and on ±5° perturbed families.
+IPOPT_DEFAULTS = {
+    "tol": 1e-6,
+    "constr_viol_tol": 1e-6,
+    "acceptable_tol": 1e-5,
+    "acceptable_constr_viol_tol": 1e-6,
+    "mu_strategy": "adaptive",
+    "nlp_scaling_method": "none",
+    "bound_mult_init_val": 1e-3,
+    "bound_push": 1e-3,
+    "bound_frac": 1e-3,
+}
+# Added when starting from a previous NLP Solution's multipliers.
+IPOPT_WARM = {
+    "warm_start_init_point": "yes",
+    "warm_start_bound_push": 1e-4,
+    "warm_start_bound_frac": 1e-4,
+    "warm_start_slack_bound_push": 1e-4,
+    "warm_start_slack_bound_frac": 1e-4,
+    "warm_start_mult_bound_push": 1e-4,
+    "mu_init": 1e-6,
+}
+
+# Ipopt return status -> Solution.status; anything else is "failed" (Ipopt's word is kept
+# in info["return_status"] and in the message).
+STATUS = {
+    "Solve_Succeeded": "converged",
+    "Solved_To_Acceptable_Level": "converged",
+    "Infeasible_Problem_Detected": "infeasible",
+    "Maximum_Iterations_Exceeded": "max_iterations",
+}
+
+
+@dataclass
+class _Built:
+    """The derivative Functions of one problem shape and the Ipopt instances made from them."""
+
+    form: Formulation
+    fns: dict
+    build_time_s: float
+    solvers: dict = field(default_factory=dict)
+
+
+def build_count() -> int:
+    """How many times derivatives were built in this process (a test hook)."""
+    return BUILD_COUNT
+
+
+def clear_cache() -> None:
+    """Forget every built solver (the next solve of any shape builds again)."""
+    _CACHE.clear()
+
+
+# ---------------------------------------------------------------- build
+
+def _scatter(block: ca.Sparsity, nblocks: int, shape: tuple, rows, cols, upper: bool):
+    """Global sparsity and the constant 0/1 matrix A with nz(global) = A @ nz(blocks).
+
+    ``block`` is the sparsity of one sample's block; ``rows(k, r)`` and ``cols(k, c)`` give the
+    global row/column of block k's local entries (-1 drops them: the fixed end postures).
+    The blocks' nonzeros are those of the mapped output (horzcat of the blocks): block after
+    block, each in its own column-major order.
+    """
+    r, c = (np.asarray(v) for v in block.get_triplet())
+    nnz = len(r)
+    k = np.repeat(np.arange(nblocks), nnz)
+    gr, gc = rows(k, np.tile(r, nblocks)), cols(k, np.tile(c, nblocks))
+    keep = (gr >= 0) & (gc >= 0)
+    if upper:
+        keep &= gr <= gc
+    src = np.nonzero(keep)[0]
+    key = gc[keep].astype(np.int64) * shape[0] + gr[keep]
+    uniq, dest = np.unique(key, return_inverse=True)  # column-major = CasADi's nonzero order
+    sp = ca.Sparsity.triplet(shape[0], shape[1], (uniq % shape[0]).tolist(), (uniq // shape[0]).tolist())
+    A = sps.csc_matrix((np.ones(len(src)), (dest, src)), shape=(len(uniq), nblocks * nnz))
+    A.sum_duplicates()
+    A.sort_indices()
+    return sp, ca.DM(ca.Sparsity(A.shape[0], A.shape[1], A.indptr.tolist(), A.indices.tolist()), A.data)
+
+
+def _build(problem: Problem) -> _Built:
+    global BUILD_COUNT
+    t0 = time.perf_counter()
+    F = Formulation(problem)
+    n, K, m = F.n, F.K, F.K - 1
+    st = F.stage
+    # One sample: Jacobian of g_k and exact Hessian of sigma f_k + lam_k' g_k with respect to
+    # (theta^{k-1}, theta^k, theta^{k+1}); upper triangle only (the local order of the
+    # variables is the global one, so the local upper triangle lands in the global one).
+    ins = [ca.SX.sym(st.name_in(i), st.sparsity_in(i)) for i in range(st.n_in())]
+    fk, gk = st(*ins)
+    v = ca.vertcat(*ins[:3])
+    sigma, lam = ca.SX.sym("sigma"), ca.SX.sym("lam", NG_PER)
+    Hk = ca.triu(ca.hessian(sigma * fk + ca.dot(lam, gk), v)[0])
+    Jk = ca.jacobian(gk, v)
+    stage_jac = ca.Function("stage_jac", ins, [Jk], {"cse": True})
+    stage_hess = ca.Function("stage_hess", ins + [sigma, lam], [Hk], {"cse": True})
+
+    def var(k, c):  # column c of stage k (sample k+1) -> global variable, -1 at samples 0, K
+        s = k + c // n
+        return np.where((s >= 1) & (s <= K - 1), (s - 1) * n + c % n, -1)
+
+    spH, AH = _scatter(stage_hess.sparsity_out(0), m, (F.nx, F.nx), var, var, True)
+    spJ, AJ = _scatter(stage_jac.sparsity_out(0), m, (NG_PER * m, F.nx),
+                       lambda k, r: k * NG_PER + r, var, False)
+    X, P = ca.MX.sym("x", F.nx), ca.MX.sym("p", F.n_p)
+    SIG, LAM = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", NG_PER * m)
+    args = F.stage_args(X, P)
+    par = ("thread", MAP_THREADS) if MAP_THREADS > 1 else ("serial",)
+    Hloc = stage_hess.map(m, *par)(*args, SIG, ca.reshape(LAM, NG_PER, m))
+    Jloc = stage_jac.map(m, *par)(*args)
+    oracle = ca.Function("nlp", [F.x, F.p], [F.f, F.g], ["x", "p"], ["f", "g"])
+    fns = {
+        "nlp": oracle,
+        "grad_f": ca.Function("nlp_grad_f", [F.x, F.p], [F.f, ca.gradient(F.f, F.x)],
+                              ["x", "p"], ["f", "grad_f_x"]),
+        "jac_g": ca.Function("nlp_jac_g", [X, P], [oracle(X, P)[1], ca.MX(spJ, ca.mtimes(AJ, Jloc.nz[:]))],
+                             ["x", "p"], ["g", "jac_g_x"]),
+        "hess_lag": ca.Function("nlp_hess_l", [X, P, SIG, LAM], [ca.MX(spH, ca.mtimes(AH, Hloc.nz[:]))],
+                                ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"]),
+    }
+    BUILD_COUNT += 1
+    return _Built(form=F, fns=fns, build_time_s=time.perf_counter() - t0)
+
+
+def _get_built(problem: Problem) -> tuple[_Built, bool]:
+    key = problem.shape_key
+    b = _CACHE.get(key)
+    if b is not None:
+        return b, False
+    b = _build(problem)
+    if len(_CACHE) >= _CACHE_SIZE:
+        _CACHE.pop(next(iter(_CACHE)))
+    _CACHE[key] = b
+    return b, True
+
+
+# ---------------------------------------------------------------- Ipopt options
+
+def _normalise_options(ipopt_options) -> dict:
+    """User Ipopt options: names with or without ``ipopt.``; True/False -> "yes"/"no"."""
+    if ipopt_options is None:
+        return {}
+    if not isinstance(ipopt_options, dict):
+        raise InputError(f"nlp: ipopt_options: expected a mapping of Ipopt option names to values, "
+                         f"got {type(ipopt_options).__name__}")
+    out = {}
+    for k, v in ipopt_options.items():
+        if not isinstance(k, str) or not k.strip():
+            raise InputError(f"nlp: ipopt_options: option names must be non-empty strings, got {k!r}")
+        name = k.strip()
+        name = name[len("ipopt."):] if name.startswith("ipopt.") else name
+        if isinstance(v, (bool, np.bool_)):
+            v = "yes" if v else "no"
+        elif isinstance(v, np.integer):
+            v = int(v)
+        elif isinstance(v, np.floating):
+            v = float(v)
+        if not isinstance(v, (int, float, str)):
+            raise InputError(f"nlp: ipopt option {name}: expected a number or a string, got "
+                             f"{type(v).__name__} {v!r}")
+        if isinstance(v, float) and not math.isfinite(v):
+            raise InputError(f"nlp: ipopt option {name}: must be finite, got {v}")
+        out[name] = v
+    return out
+
+
+def _nlpsol(b: _Built, ipopt: dict, verbose: bool):
+    opts = {f"ipopt.{k}": v for k, v in ipopt.items()}
+    opts.update({"print_time": bool(verbose), "record_time": True, "hess_lag": b.fns["hess_lag"],
+                 "jac_g": b.fns["jac_g"], "grad_f": b.fns["grad_f"], "no_nlp_grad": True,
+                 "calc_lam_p": False})
+    return ca.nlpsol("snapopt_nlp", "ipopt", b.fns["nlp"], opts)
+
+
+def _create_solver(b: _Built, ipopt: dict, user: dict, verbose: bool):
+    """An Ipopt instance on the cached derivatives; a bad option -> InputError naming it."""
+    global SOLVER_COUNT
+    said = io.StringIO()
+    try:
+        # Ipopt explains a bad value on stdout even at print_level 0: keep it for the message.
+        with contextlib.redirect_stdout(said):
+            S = _nlpsol(b, ipopt, verbose)
+    except RuntimeError as e:
+        raise _option_error(b, str(e), said.getvalue(), ipopt, user, verbose) from None
+    SOLVER_COUNT += 1
+    return S
+
+
+def _option_error(b: _Built, text: str, said: str, ipopt: dict, user: dict, verbose: bool) -> Exception:
+    if "No such IPOPT option" in text:
+        name = text.rsplit("No such IPOPT option:", 1)[1].split()[0].strip()
+        return InputError(f"nlp: ipopt option {name}: no such Ipopt option")
+    if "type mismatch" in text or "Invalid options" in text:
+        bad = [k for k in ipopt if f"Option: {k}." in said or f"Option: {k} " in said]
+        if not bad:  # find it: each option on its own
+            bad = [k for k in user if not _option_ok(b, k, user[k])]
+        names = ", ".join(f"{k}={ipopt[k]!r}" for k in bad) or "(one of) " + ", ".join(
+            f"{k}={v!r}" for k, v in user.items())
+        first = next((ln.strip() for ln in said.splitlines() if ln.strip()), "")
+        why = first if first else ("wrong type of value" if "type mismatch" in text else "rejected by Ipopt")
+        return InputError(f"nlp: ipopt option {names}: invalid value ({why})")
+    return RuntimeError(text)
+
+
+def _option_ok(b: _Built, k, v) -> bool:
+    """Whether Ipopt accepts option ``k`` = ``v`` alone (used to name a bad option)."""
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            _nlpsol(b, {"sb": "yes", "print_level": 0, k: v}, False)
+        return True
+    except RuntimeError:
+        return False
+
+
+# ---------------------------------------------------------------- solve
+
+def solve(problem: Problem, max_iter=None, warm_start="reference", ipopt_options=None, verbose=False,
+          **unknown) -> Solution:
+    """Solve ``problem`` with Ipopt. Returns a Solution (``feasible`` is the evaluator's verdict).
+
+    max_iter: Ipopt iterations (default 200). warm_start: "reference" (start at theta_ref),
+    "iterative" (run the iterative backend, start at its answer) or a previous Solution of
+    the same shape (see docs/backend-nlp.md). ipopt_options: Ipopt options by name
+    (``tol``, ``mu_strategy``, ...), overriding this backend's. verbose: Ipopt's own log.
+    """
+    if unknown:
+        raise InputError(f"nlp: unknown option(s) {', '.join(sorted(unknown))}; options are "
+                         f"{', '.join(OPTIONS)}")
+    p = problem
+    user = _normalise_options(ipopt_options)
+    if max_iter is not None:
+        if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 0:
+            raise InputError(f"nlp: max_iter: expected an integer >= 0, got {max_iter!r}")
+        if "max_iter" in user and user["max_iter"] != max_iter:
+            raise InputError(f"nlp: max_iter given twice: {max_iter} and ipopt option "
+                             f"max_iter={user['max_iter']!r}")
+        user["max_iter"] = int(max_iter)
+    b, built = _get_built(p)
+    build_time = b.build_time_s if built else 0.0
+    F = b.form
+
+    # ---- starting point ----
+    info: dict = {}
+    lam_x0 = lam_g0 = None
+    if isinstance(warm_start, Solution):
+        prev = warm_start
+        if prev.problem.shape_key != p.shape_key:
+            raise InputError(f"nlp: warm_start: the previous Solution is of another problem shape "
+                             f"({prev.problem!r}, here {p!r}); it needs the same model, K and weights")
+        # Same reference (another band, other bounds or options): start at the previous
+        # answer. Another reference (another motion): start at the new reference, which is
+        # already close to its optimum; the previous correction does not carry over (shifting
+        # it onto the new reference cost more iterations than it saved). The multipliers of
+        # an NLP Solution are used in both cases, with warm_start_init_point.
+        same_ref = np.array_equal(prev.problem.q_ref, p.q_ref)
+        x0 = F.x_of(prev.q) if same_ref else F.x_of(p.q_ref)
+        warm = getattr(prev, "warm", None)
+        if warm is not None:
+            lam_x0, lam_g0 = warm["lam_x"], warm["lam_g"]
+        start = f"solution ({prev.solver}{', same reference' if same_ref else ''})"
+    elif isinstance(warm_start, str) and warm_start == "reference":
+        x0, start = F.x_of(p.q_ref), "reference"
+    elif isinstance(warm_start, str) and warm_start == "iterative":
+        from .iterative import solve as iterative_solve
+        it = iterative_solve(p)
+        x0, start = F.x_of(it.q), "iterative"
+        info.update(iterative_status=it.status, iterative_iterations=int(it.iterations),
+                    iterative_time_s=float(it.solve_time_s), iterative_feasible=bool(it.feasible))
+    else:
+        raise InputError(f"nlp: warm_start: expected 'reference', 'iterative' or a Solution, "
+                         f"got {warm_start!r}")
+    x0 = np.clip(np.asarray(x0, float), F.lbx, F.ubx)
+
+    ipopt = {"sb": "yes", "print_level": 5 if verbose else 0, "max_iter": DEFAULT_MAX_ITER}
+    ipopt.update(IPOPT_DEFAULTS)
+    if lam_g0 is not None:
+        ipopt.update(IPOPT_WARM)
+    ipopt.update(user)
+    key = (tuple(sorted((k, repr(v)) for k, v in ipopt.items())), bool(verbose))
+    S = b.solvers.get(key)
+    if S is None:
+        t_create = time.perf_counter()
+        S = b.solvers[key] = _create_solver(b, ipopt, user, verbose)
+        build_time += time.perf_counter() - t_create
+
+    args = dict(x0=x0, p=F.params(p), lbx=F.lbx, ubx=F.ubx, lbg=F.lbg, ubg=F.ubg)
+    if lam_g0 is not None:
+        args.update(lam_x0=lam_x0, lam_g0=lam_g0)
+    t0 = time.perf_counter()
+    r = S(**args)
+    wall = time.perf_counter() - t0
+    stats = S.stats()
+    rs = str(stats.get("return_status", "unknown"))
+    if rs == "Invalid_Option":
+        raise InputError("nlp: ipopt options: Ipopt rejected them when solving (Invalid_Option, e.g. "
+                         "a linear solver that is not installed): "
+                         + (", ".join(f"{k}={v!r}" for k, v in user.items()) or "(the built-in ones)"))
+    status = STATUS.get(rs, "failed")
+    iters = int(stats.get("iter_count", 0))
+    solve_time = float(stats.get("t_wall_total", wall))
+    x = np.asarray(r["x"], float).ravel()
+    # Ipopt's honor_original_bounds already projects x into the limits; clip the last ulp.
+    q = F.q_of(np.clip(x, F.lbx, F.ubx), p)
+    info.update(return_status=rs, iter_count=iters, t_wall=solve_time,
+                t_proc=float(stats.get("t_proc_total", 0.0)), objective_ipopt=float(r["f"]),
+                built=bool(built), derivatives_build_time_s=b.build_time_s, warm_start=start,
+                warm_start_init_point=lam_g0 is not None)
+    if rs == "Solve_Succeeded":
+        message = ""
+    elif rs == "Solved_To_Acceptable_Level":
+        message = "Ipopt: Solved_To_Acceptable_Level (converged to its acceptable tolerances)"
+    else:
+        message = f"Ipopt: {rs}"
+    sol = Solution(problem=p, solver="nlp", q=q, status=status, iterations=iters,
+                   solve_time_s=solve_time, build_time_s=build_time, info=info, message=message,
+                   options={"max_iter": ipopt["max_iter"], "warm_start": start,
+                            "ipopt_options": dict(ipopt)})
+    lam_x = np.asarray(r["lam_x"], float).ravel()
+    lam_g = np.asarray(r["lam_g"], float).ravel()
+    finite = np.all(np.isfinite(x)) and np.all(np.isfinite(lam_x)) and np.all(np.isfinite(lam_g))
+    # For a warm start from this Solution (not written to JSON).
+    sol.warm = {"x": x, "lam_x": lam_x, "lam_g": lam_g} if finite else None
+    return sol

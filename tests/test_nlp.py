@@ -1,0 +1,325 @@
+"""The Ipopt/CasADi NLP backend (issue 3): optimality, feasibility, build once, warm starts."""
+import copy
+import json
+import math
+import subprocess
+import sys
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import snapopt
+from snapopt.errors import InputError
+from snapopt.formulation import Formulation
+from snapopt.model import load_model, model_from_dict
+from snapopt.motion import motion_from_dict
+from snapopt.problem import ANKLE_TOL, MOMENTUM_TOL, ZMP_TOL
+from snapopt.solvers import nlp
+
+G = 9.81
+
+
+def _motion_table(motion) -> dict:
+    d = copy.deepcopy(motion.to_dict())
+    if "band_kind" in d:   # an older to_dict: band + band_kind
+        d["band_absolute" if d.pop("band_kind") == "absolute" else "band"] = d.pop("band")
+    return {k: v for k, v in d.items() if v is not None}
+
+
+def perturbed(problem, deg=2.0, seed=1, **changes):
+    """The same model and K, the interior snapshots' angles + U(-deg, deg) degrees."""
+    d = _motion_table(problem.motion)
+    d.update(changes)
+    rng = np.random.default_rng(seed)
+    for snap in d["snapshots"][1:-1]:
+        for j in problem.joints:
+            snap["angles"][j] = float(snap["angles"][j] + rng.uniform(-deg, deg))
+    return snapopt.Problem(problem.model, motion_from_dict(d, source="perturbed"))
+
+
+def foot_model(heel, toe):
+    d = copy.deepcopy(load_model("paper").to_dict())
+    d["foot"] = {"heel": heel, "toe": toe}
+    d["name"] = "paper_odd_foot"
+    return d
+
+
+# the ZMP window 0.30..0.301 m in front of the ankle: only a foot that pulls on the ground
+# (F_z -> 0, where the moment form of eqs. 4-6 degenerates) "satisfies" it
+FAR_FOOT = (-0.3, 0.301)
+
+
+@pytest.fixture(scope="module")
+def walk_nlp(walk_problem):
+    return snapopt.solve(walk_problem, solver="nlp")
+
+
+def assert_feasible(p, sol):
+    m = sol.metrics
+    inner = slice(1, p.K)
+    assert sol.feasible
+    assert np.all(sol.zmp[inner] >= p.zmp_lower[inner] - ZMP_TOL)
+    assert np.all(sol.zmp[inner] <= p.zmp_upper[inner] + ZMP_TOL)
+    assert np.max(np.abs(sol.hn[inner])) <= p.band_n + MOMENTUM_TOL
+    ankle = sol.evaluation["ankle"]
+    assert np.max(np.linalg.norm(ankle - p.ankle_ref, axis=1)) <= ANKLE_TOL
+    assert m["max_swing_ankle_error_m"] <= ANKLE_TOL
+    assert np.all(sol.q >= p.limits[:, 0]) and np.all(sol.q <= p.limits[:, 1])
+    np.testing.assert_array_equal(sol.q[[0, -1]], p.q_ref[[0, -1]])   # end postures fixed
+
+
+def test_walk_is_feasible_and_beats_iterative(walk_problem, walk_nlp, walk_iterative):
+    p, sol = walk_problem, walk_nlp
+    assert sol.solver == "nlp" and sol.status == "converged"
+    assert_feasible(p, sol)
+    # the reference itself violates the criteria, so the NLP had work to do
+    assert not sol.initial["feasible"]
+    assert sol.metrics["objective"] == pytest.approx(p.objective(sol.q))
+    assert sol.info["objective_ipopt"] == pytest.approx(sol.metrics["objective"], rel=1e-9)
+    assert sol.metrics["objective"] <= walk_iterative.metrics["objective"]
+    assert sol.metrics["objective"] < 0.01   # measured 0.0032 (iterative: 0.43)
+
+
+def test_ipopt_record_in_solution(walk_nlp):
+    sol = walk_nlp
+    assert sol.info["return_status"] == "Solve_Succeeded"
+    assert sol.iterations == sol.info["iter_count"] > 0
+    assert sol.solve_time_s == sol.info["t_wall"] > 0
+    assert sol.options["ipopt_options"]["constr_viol_tol"] == 1e-6
+    json.dumps(sol.info)
+    json.dumps(sol.options)
+    json.dumps(sol.to_json_dict(), allow_nan=False)
+    assert sol.warm["lam_g"].shape == (5 * (sol.problem.K - 1),)
+
+
+def test_same_shape_reuses_the_built_solver(walk_problem, walk_nlp):
+    p2 = perturbed(walk_problem, deg=3.0)
+    assert p2.shape_key == walk_problem.shape_key
+    assert not np.allclose(p2.q_ref, walk_problem.q_ref)
+    builds, solvers = nlp.build_count(), nlp.SOLVER_COUNT
+    sol = snapopt.solve(p2, solver="nlp")
+    assert nlp.build_count() == builds and nlp.SOLVER_COUNT == solvers
+    assert sol.build_time_s == 0.0 and sol.info["built"] is False
+    assert sol.status == "converged"
+    assert_feasible(p2, sol)
+    # another shape (K) builds once, then is cached too
+    p3 = snapopt.Problem("paper", "walk", sample_time=0.02)
+    first = snapopt.solve(p3, solver="nlp")
+    assert nlp.build_count() == builds + 1 and first.build_time_s > 0
+    snapopt.solve(p3, solver="nlp")
+    assert nlp.build_count() == builds + 1
+    assert first.feasible
+
+
+def test_warm_resolve_takes_fewer_iterations(walk_problem, walk_nlp):
+    # the same reference with a tighter band: start at the previous answer and multipliers
+    tight = snapopt.Problem(walk_problem.model, motion_from_dict(
+        dict(_motion_table(walk_problem.motion), band=0.015), source="tighter band"))
+    cold = snapopt.solve(tight, solver="nlp")
+    warm = snapopt.solve(tight, solver="nlp", warm_start=walk_nlp)
+    assert cold.feasible and warm.feasible and warm.status == "converged"
+    assert warm.info["warm_start_init_point"] is True
+    assert warm.iterations < cold.iterations
+    assert warm.metrics["objective"] == pytest.approx(cold.metrics["objective"], rel=1e-2)
+    # the very same problem again: (almost) nothing left to do
+    again = snapopt.solve(walk_problem, solver="nlp", warm_start=walk_nlp)
+    assert again.feasible and again.iterations <= 2 < walk_nlp.iterations
+    # another motion of the same shape: its multipliers help, from the new reference
+    p2 = perturbed(walk_problem, deg=0.5)
+    cold2 = snapopt.solve(p2, solver="nlp")
+    warm2 = snapopt.solve(p2, solver="nlp", warm_start=walk_nlp)
+    assert warm2.feasible and warm2.status == "converged"
+    assert warm2.iterations < cold2.iterations
+
+
+def test_warm_start_from_another_shape_is_input_error(walk_nlp):
+    other = snapopt.Problem("paper", "walk", sample_time=0.02)
+    with pytest.raises(InputError, match="warm_start"):
+        snapopt.solve(other, solver="nlp", warm_start=walk_nlp)
+
+
+def test_warm_start_iterative(walk_problem, walk_iterative):
+    sol = snapopt.solve(walk_problem, solver="nlp", warm_start="iterative")
+    assert sol.status == "converged" and sol.info["warm_start"] == "iterative"
+    assert sol.info["iterative_status"] == walk_iterative.status
+    assert_feasible(walk_problem, sol)
+    assert sol.metrics["objective"] <= walk_iterative.metrics["objective"]
+
+
+def test_kid_model_solves():
+    p = snapopt.Problem("kid", "kid_walk")
+    sol = snapopt.solve(p, solver="nlp")
+    it = snapopt.solve(p, solver="iterative")
+    assert sol.status == "converged"
+    assert_feasible(p, sol)
+    assert sol.metrics["objective"] <= it.metrics["objective"]
+
+
+def test_impossible_zmp_window_is_not_reported_feasible():
+    p = snapopt.Problem(model_from_dict(foot_model(*FAR_FOOT)), "walk")
+    sol = snapopt.solve(p, solver="nlp")
+    assert sol.feasible is False
+    assert sol.status in ("infeasible", "failed", "max_iterations")
+    assert sol.info["return_status"] in sol.message or sol.status == "failed"
+
+
+def test_one_mm_foot_is_feasible_for_the_nlp():
+    """Not an infeasible problem: the NLP keeps the ZMP within ±0.5 mm of the ankle, by the
+    evaluator, with a positive ground force and moderate accelerations."""
+    p = snapopt.Problem(model_from_dict(foot_model(0.0005, 0.0005)), "walk")
+    sol = snapopt.solve(p, solver="nlp")
+    assert sol.status == "converged"
+    assert_feasible(p, sol)
+    assert np.all(sol.evaluation["fz"][1:-1] > 0.5 * p.w.sum() * G)
+
+
+def test_max_iter_is_reported():
+    p = snapopt.Problem(model_from_dict(foot_model(-0.5, 0.501)), "walk", sample_time=0.02)
+    sol = snapopt.solve(p, solver="nlp", max_iter=5)
+    assert sol.status == "max_iterations" and sol.iterations == 5
+    assert sol.info["return_status"] == "Maximum_Iterations_Exceeded" and not sol.feasible
+    assert "Maximum_Iterations_Exceeded" in sol.message
+
+
+def test_options_are_checked(walk_problem):
+    with pytest.raises(InputError, match=r"unknown option\(s\) alpha; options are max_iter, warm_start"):
+        snapopt.solve(walk_problem, solver="nlp", alpha=0.5)
+    with pytest.raises(InputError, match="ipopt option no_such_option: no such Ipopt option"):
+        snapopt.solve(walk_problem, solver="nlp", ipopt_options={"no_such_option": 1})
+    with pytest.raises(InputError, match="ipopt option mu_strategy='sideways'"):
+        snapopt.solve(walk_problem, solver="nlp", ipopt_options={"tol": 1e-7, "mu_strategy": "sideways"})
+    with pytest.raises(InputError, match="ipopt option tol=-1.0"):
+        snapopt.solve(walk_problem, solver="nlp", ipopt_options={"tol": -1.0})
+    with pytest.raises(InputError, match="ipopt option tol='tight'"):
+        snapopt.solve(walk_problem, solver="nlp", ipopt_options={"ipopt.tol": "tight"})
+    with pytest.raises(InputError, match="linear_solver='ma27'"):
+        snapopt.solve(walk_problem, solver="nlp", ipopt_options={"linear_solver": "ma27"})
+    with pytest.raises(InputError, match="warm_start"):
+        snapopt.solve(walk_problem, solver="nlp", warm_start="hot")
+    with pytest.raises(InputError, match="max_iter"):
+        snapopt.solve(walk_problem, solver="nlp", max_iter=-1)
+
+
+def test_user_ipopt_options_apply(walk_problem, walk_nlp):
+    tight = snapopt.solve(walk_problem, solver="nlp", ipopt_options={"tol": 1e-8, "print_level": 0})
+    assert tight.options["ipopt_options"]["tol"] == 1e-8
+    assert tight.iterations > walk_nlp.iterations
+    assert tight.metrics["objective"] <= walk_nlp.metrics["objective"] * (1 + 1e-9)
+    assert tight.metrics["objective"] == pytest.approx(walk_nlp.metrics["objective"], rel=2e-3)
+
+
+def test_silent_unless_verbose(walk_problem, capfd):
+    snapopt.solve(walk_problem, solver="nlp", max_iter=3)
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
+    snapopt.solve(walk_problem, solver="nlp", max_iter=3, verbose=True)
+    out, _ = capfd.readouterr()
+    assert "iter" in out and "objective" in out
+
+
+def test_stage_cut_matches_whole_program():
+    p = snapopt.Problem("kid", "kid_walk")
+    F = Formulation(p)
+    rng = np.random.default_rng(0)
+    x = F.x_of(p.q_ref) + 0.02 * rng.standard_normal(F.nx)
+    pv = F.params(p)
+    fk, gk = F.stage.map(p.K - 1)(*F.stage_args(ca.DM(x), ca.DM(pv)))
+    f, g = ca.Function("fg", [F.x, F.p], [F.f, F.g])(x, pv)
+    assert float(ca.sum2(fk)) == pytest.approx(float(f), rel=1e-12)
+    assert float(f) == pytest.approx(p.objective(F.q_of(x, p)), rel=1e-12)
+    np.testing.assert_allclose(np.array(ca.vec(gk)).ravel(), np.array(g).ravel(), rtol=0, atol=1e-12)
+
+
+def test_mapped_derivatives_equal_whole_trajectory_ad():
+    """The scattered per-sample Jacobian and Hessian equal CasADi's AD of the whole program."""
+    p = snapopt.Problem("paper", "walk", sample_time=0.05)
+    b, _ = nlp._get_built(p)
+    F = b.form
+    rng = np.random.default_rng(1)
+    x = F.x_of(p.q_ref) + 0.05 * rng.standard_normal(F.nx)
+    pv, lam, sig = F.params(p), rng.standard_normal(F.lbg.size), 0.7
+    ls, ss = ca.SX.sym("l", F.lbg.size), ca.SX.sym("s")
+    H = ca.Function("H", [F.x, F.p, ss, ls], [ca.triu(ca.hessian(ss * F.f + ca.dot(ls, F.g), F.x)[0])])
+    J = ca.Function("J", [F.x, F.p], [ca.jacobian(F.g, F.x)])
+    Hm = b.fns["hess_lag"](x, pv, sig, lam)
+    Jm = b.fns["jac_g"](x, pv)[1]
+    He, Je = H(x, pv, sig, lam), J(x, pv)
+    scale = float(ca.mmax(ca.fabs(He)))
+    assert float(ca.mmax(ca.fabs(Hm - He))) <= 1e-10 * scale
+    assert float(ca.mmax(ca.fabs(Jm - Je))) <= 1e-10 * float(ca.mmax(ca.fabs(Je)))
+    grad = b.fns["grad_f"](x, pv)[1]
+    exact = ca.Function("gf", [F.x, F.p], [ca.gradient(F.f, F.x)])(x, pv)
+    np.testing.assert_allclose(np.array(grad).ravel(), np.array(exact).ravel())
+
+
+# ---------------------------------------------------------------- the command line
+
+def _run(*args):
+    return subprocess.run([sys.executable, "-m", "snapopt", *args], capture_output=True, text=True,
+                          timeout=300)
+
+
+def _toml_value(v):
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return repr(float(v)) if isinstance(v, float) else repr(v)
+
+
+def write_model_toml(d: dict, path):
+    lines = [f"{k} = {_toml_value(v)}" for k, v in d.items() if not isinstance(v, (dict, list))]
+    for k, v in d.items():
+        if isinstance(v, dict):
+            lines += ["", f"[{k}]"] + [f"{kk} = {_toml_value(vv)}" for kk, vv in v.items()]
+    for k, v in d.items():
+        if isinstance(v, list) and v and isinstance(v[0], dict):
+            for item in v:
+                lines += ["", f"[[{k}]]"] + [f"{kk} = {_toml_value(vv)}" for kk, vv in item.items()]
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+def test_cli_nlp_on_defaults(tmp_path):
+    r = _run("solve", "--solver", "nlp", "--out", str(tmp_path), "--no-plots")
+    assert r.returncode == 0, r.stderr
+    assert "Ipopt" not in r.stdout and "EXIT" not in r.stdout   # no banner, no log
+    d = json.loads((tmp_path / "solution.json").read_text())
+    assert d["solver"] == "nlp" and d["status"] == "converged" and d["feasible"] is True
+    assert d["info"]["return_status"] == "Solve_Succeeded" and d["iterations"] == d["info"]["iter_count"]
+    # the same recomputation from points and time as for the iterative solution
+    t = np.array(d["time"])
+    dt = t[1] - t[0]
+    m = np.array(d["points"]["mass"])
+    x, z = np.array(d["points"]["x"]), np.array(d["points"]["z"])
+    ax = (x[2:] - 2 * x[1:-1] + x[:-2]) / dt**2
+    az = (z[2:] - 2 * z[1:-1] + z[:-2]) / dt**2
+    zmp = (m * ((az + G) * x[1:-1] - ax * z[1:-1])).sum(1) / (m * (az + G)).sum(1)
+    np.testing.assert_allclose(zmp, np.array(d["zmp"]["x"][1:-1], float), atol=1e-12)
+    assert np.all(zmp >= np.array(d["zmp"]["lower"][1:-1]) - 1e-4)
+    assert np.all(zmp <= np.array(d["zmp"]["upper"][1:-1]) + 1e-4)
+    xd, zd = (x[2:] - x[1:-1]) / dt, (z[2:] - z[1:-1]) / dt
+    xc = (m * x[1:-1]).sum(1) / m.sum()
+    zc = (m * z[1:-1]).sum(1) / m.sum()
+    h = (m * ((z[1:-1] - zc[:, None]) * xd - (x[1:-1] - xc[:, None]) * zd)).sum(1)
+    hn = h / d["momentum"]["scale"]
+    np.testing.assert_allclose(hn, np.array(d["momentum"]["normalized"][1:-1], float), atol=1e-12)
+    assert np.all(np.abs(hn) <= d["momentum"]["band"] + 1e-4)
+    back = snapopt.load_solution(tmp_path)
+    assert back.solver == "nlp" and back.feasible and back.info == d["info"]
+
+
+def test_cli_infeasible_exits_3_and_bad_option_exits_2(tmp_path):
+    model = write_model_toml(foot_model(*FAR_FOOT), tmp_path / "far_foot.toml")
+    r = _run("solve", "--solver", "nlp", "--model", str(model), "--motion", "walk",
+             "--out", str(tmp_path / "out"), "--no-plots", "--max-iter", "100")
+    assert r.returncode == 3, r.stdout + r.stderr
+    d = json.loads((tmp_path / "out" / "solution.json").read_text())
+    assert d["feasible"] is False and d["status"] in ("infeasible", "failed", "max_iterations")
+    r = _run("solve", "--solver", "nlp", "--ipopt-option", "mu_strategy=sideways",
+             "--out", str(tmp_path / "bad"), "--no-plots")
+    assert r.returncode == 2
+    assert "mu_strategy" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "bad" / "solution.json").exists()
+    assert math.isfinite(d["solve_time_s"])
