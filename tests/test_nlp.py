@@ -105,6 +105,7 @@ def test_same_shape_reuses_the_built_solver(walk_problem, walk_nlp):
     assert_feasible(p2, sol)
     # another shape (K) builds once, then is cached too
     p3 = snapopt.Problem("paper", "walk", sample_time=0.02)
+    nlp._CACHE.pop(p3.shape_key, None)   # another test may have built this shape already
     first = snapopt.solve(p3, solver="nlp")
     assert nlp.build_count() == builds + 1 and first.build_time_s > 0
     snapopt.solve(p3, solver="nlp")
