@@ -1,0 +1,326 @@
+"""The sequential-QP backend (issue 4): OSQP per iteration, judged by the one evaluator."""
+import copy
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import osqp
+import pytest
+
+import snapopt
+from snapopt.errors import InputError
+from snapopt.model import load_model, model_from_dict
+from snapopt.problem import ANKLE_TOL, MOMENTUM_TOL, ZMP_TOL
+from snapopt.solvers import qp
+
+G = 9.81
+
+
+# ---- problems ----
+
+def tiny_foot_model(tight_limits=False):
+    """The paper model with a 1 mm foot (heel = toe = 0.5 mm); optionally every joint limited to
+    the range its walk snapshots span (the spline is clipped to that), which leaves the body
+    too little freedom to keep the ZMP within +-0.5 mm: an infeasible problem."""
+    d = copy.deepcopy(load_model("paper").to_dict())
+    d["foot"] = {"heel": 0.0005, "toe": 0.0005}
+    d["name"] = "paper_tiny_foot" + ("_tight" if tight_limits else "")
+    if tight_limits:
+        snaps = snapopt.load_motion("walk").snapshots
+        for link in d["links"]:
+            if "joint" in link:
+                vals = [math.degrees(s.angles[link["joint"]]) for s in snaps]
+                link["limits"] = [min(vals), max(vals)]
+    return d
+
+
+def nlp_answer(p):
+    """The NLP backend's answer; Ipopt on the shared Formulation if that backend is missing."""
+    try:
+        return snapopt.solve(p, solver="nlp")
+    except ImportError:   # pragma: no cover - only while solvers/nlp.py does not exist
+        import casadi as ca
+        from snapopt.formulation import Formulation
+        F = Formulation(p)
+        S = ca.nlpsol("s", "ipopt", {"x": F.x, "p": F.p, "f": F.f, "g": F.g},
+                      {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes"})
+        r = S(x0=F.x_of(p.q_ref), p=F.params(p), lbg=F.lbg, ubg=F.ubg, lbx=F.lbx, ubx=F.ubx)
+        x = np.clip(np.array(r["x"]).ravel(), F.lbx, F.ubx)
+        return snapopt.Solution(p, "nlp", F.q_of(x, p), "converged", 0, 0.0)
+
+
+@pytest.fixture(scope="module")
+def walk():
+    return snapopt.Problem("paper", "walk")
+
+
+@pytest.fixture(scope="module")
+def walk_qp(walk):
+    return snapopt.solve(walk, solver="qp")
+
+
+@pytest.fixture(scope="module")
+def kid():
+    return snapopt.Problem("kid", "kid_walk")
+
+
+def assert_feasible(sol):
+    m = sol.metrics
+    assert sol.feasible is True
+    assert m["max_zmp_violation_m"] <= ZMP_TOL
+    assert m["max_momentum_violation"] <= MOMENTUM_TOL
+    assert m["max_swing_ankle_error_m"] <= ANKLE_TOL + 1e-9
+    assert m["max_limit_violation_deg"] == 0.0
+
+
+def assert_matches_nlp(p, sol):
+    ref = nlp_answer(p)
+    assert ref.feasible
+    rms_deg = math.degrees(float(np.sqrt(np.mean((sol.q - ref.q) ** 2))))
+    assert rms_deg <= 0.5
+    fo, fr = sol.metrics["objective"], ref.metrics["objective"]
+    assert abs(fo - fr) <= 0.01 * fr
+    return rms_deg
+
+
+# ---- the bundled problems ----
+
+def test_walk_is_feasible_and_converged(walk_qp, walk):
+    assert walk_qp.solver == "qp" and walk_qp.status == "converged"
+    assert_feasible(walk_qp)
+    # it actually had work to do: the reference breaks both criteria
+    assert walk_qp.initial["metrics"]["max_zmp_violation_m"] > 0.03
+    assert walk_qp.initial["metrics"]["max_momentum_violation"] > 0.005
+    # the end postures stay the snapshots'
+    np.testing.assert_array_equal(walk_qp.q[0], walk.q_ref[0])
+    np.testing.assert_array_equal(walk_qp.q[-1], walk.q_ref[-1])
+    assert walk_qp.metrics["objective"] == pytest.approx(0.0032, rel=0.05)
+
+
+def test_walk_converges_to_the_nlp_answer(walk_qp, walk):
+    assert_matches_nlp(walk, walk_qp)
+
+
+def test_kid_walk_solves_and_matches_nlp(kid):
+    sol = snapopt.solve(kid, solver="qp")
+    assert sol.status == "converged"
+    assert_feasible(sol)
+    assert_matches_nlp(kid, sol)
+
+
+def test_history_and_info_record_the_qps(walk_qp):
+    h = walk_qp.history
+    assert [r["iteration"] for r in h] == list(range(len(h)))
+    assert walk_qp.iterations == h[-1]["iteration"]
+    for r in h:
+        for key in ("max_zmp_violation_m", "max_momentum_violation", "objective", "merit", "penalty",
+                    "trust_radius", "osqp_iterations"):
+            assert isinstance(r[key], (int, float)) and not isinstance(r[key], bool), key
+        assert isinstance(r["accepted"], bool) and isinstance(r["qp_status"], str)
+    assert h[0]["max_zmp_violation_m"] == pytest.approx(walk_qp.initial["metrics"]["max_zmp_violation_m"])
+    assert h[-1]["max_zmp_violation_m"] <= ZMP_TOL
+    info = walk_qp.info
+    assert info["qp_count"] == sum(r["qp_solves"] for r in h) >= 2
+    assert info["osqp_iterations_total"] == sum(r["osqp_iterations"] for r in h) > 0
+    assert info["osqp_setups"] == 1
+    text = json.dumps(walk_qp.to_json_dict(), allow_nan=False)   # plain JSON, no NaN
+    assert '"qp_count"' in text
+
+
+def merit_checks(sol):
+    """For every accepted step k: the merit at step k's penalty fell from x_k to x_{k+1}
+    (x_{k+1}'s objective and violation are in the next record). Returns how many."""
+    h = sol.history
+    n = 0
+    for r, nxt in zip(h, h[1:]):
+        if not r["accepted"]:
+            continue
+        after = nxt["objective"] + r["penalty"] * nxt["violation_l1"]
+        assert after == pytest.approx(r["merit_trial"], rel=1e-9, abs=1e-12)
+        assert after < r["merit"]
+        if nxt["penalty"] == r["penalty"]:
+            assert nxt["merit"] < r["merit"]
+        n += 1
+    return n
+
+
+def test_merit_decreases_from_one_accepted_step_to_the_next(walk_qp):
+    assert merit_checks(walk_qp) >= 1
+    # a harder, still feasible problem takes several accepted steps
+    p = snapopt.Problem(model_from_dict(tiny_foot_model()), "walk")
+    sol = snapopt.solve(p, solver="qp")
+    assert merit_checks(sol) >= 3
+    # honest: the 1 mm foot is feasible (the NLP agrees), and the status says so
+    assert sol.status == "converged"
+    assert_feasible(sol)
+
+
+def test_osqp_is_set_up_once_per_solve(walk, monkeypatch):
+    calls = {"setup": 0, "update": 0, "solve": 0}
+    for name in calls:
+        orig = getattr(osqp.OSQP, name)
+
+        def counted(self, *a, _orig=orig, _name=name, **k):
+            calls[_name] += 1
+            return _orig(self, *a, **k)
+        monkeypatch.setattr(osqp.OSQP, name, counted)
+    before = qp.SETUP_COUNT
+    sol = snapopt.solve(walk, solver="qp")
+    assert calls["setup"] == 1 and qp.SETUP_COUNT == before + 1
+    assert calls["solve"] == sol.info["qp_count"] >= 2
+    assert calls["update"] == calls["solve"]     # every QP after setup only updates data
+    # a second solve of the same shape rebuilds nothing in CasADi
+    builds = qp.BUILD_COUNT
+    again = snapopt.solve(walk, solver="qp")
+    assert qp.BUILD_COUNT == builds and again.build_time_s == 0.0
+    assert calls["setup"] == 2
+    np.testing.assert_allclose(again.q, sol.q, atol=1e-12)
+
+
+# ---- infeasible problems ----
+
+def test_infeasible_problem_is_reported_honestly():
+    p = snapopt.Problem(model_from_dict(tiny_foot_model(tight_limits=True)), "walk", sample_time=0.05)
+    sol = snapopt.solve(p, solver="qp")
+    assert sol.status == "infeasible"
+    assert sol.feasible is False
+    assert sol.metrics["max_zmp_violation_m"] > 0.05       # far outside the 1 mm foot
+    assert "violation" in sol.message
+    assert np.all(np.isfinite(sol.q))
+    assert sol.metrics["max_limit_violation_deg"] == 0.0   # the box is kept even so
+    # the last record is the reported trajectory, in the evaluator's units
+    assert sol.iterations == sol.history[-1]["iteration"]
+    assert sol.history[-1]["max_zmp_violation_m"] == pytest.approx(sol.metrics["max_zmp_violation_m"], rel=1e-6)
+    json.dumps(sol.to_json_dict(), allow_nan=False)
+
+
+def test_infeasible_full_size_stops_at_max_iter_without_crash():
+    p = snapopt.Problem(model_from_dict(tiny_foot_model(tight_limits=True)), "walk")
+    sol = snapopt.solve(p, solver="qp", max_iter=2)
+    assert sol.status in ("max_iterations", "infeasible")
+    assert sol.feasible is False and sol.iterations <= 2
+    assert sol.options["max_iter"] == 2
+
+
+# ---- options ----
+
+def test_unknown_option_lists_the_valid_ones(walk):
+    with pytest.raises(InputError) as e:
+        snapopt.solve(walk, solver="qp", max_iters=3)
+    msg = str(e.value)
+    assert "max_iters" in msg and "max_iter" in msg and "osqp_options" in msg and "verbose" in msg
+
+
+@pytest.mark.parametrize("opts, word", [
+    ({"polish": True}, "polish"),              # the 0.x name: 1.x calls it polishing
+    ({"eps_abs": -1.0}, "eps_abs"),
+    ({"polishing": "yes"}, "polishing"),
+    ({"max_iter": 2.5}, "max_iter"),
+    ({"alpha": 2.5}, "alpha"),
+    ({"eps_abs": 0, "eps_rel": 0}, "eps_abs"),
+])
+def test_bad_osqp_setting_is_named(walk, opts, word):
+    with pytest.raises(InputError) as e:
+        snapopt.solve(walk, solver="qp", osqp_options=opts)
+    assert word in str(e.value)
+
+
+def test_unknown_setting_suggests_the_new_name(walk):
+    with pytest.raises(InputError, match="polishing"):
+        snapopt.solve(walk, solver="qp", osqp_options={"polish": True})
+
+
+@pytest.mark.parametrize("bad", [-1, 1.5, "ten", True])
+def test_bad_max_iter(walk, bad):
+    with pytest.raises(InputError, match="max_iter"):
+        snapopt.solve(walk, solver="qp", max_iter=bad)
+
+
+def test_osqp_options_are_used_and_recorded(walk):
+    sol = snapopt.solve(walk, solver="qp", osqp_options={"eps_abs": 1e-5, "eps_rel": 1e-5, "polishing": 1})
+    assert sol.info["osqp_settings"]["eps_abs"] == 1e-5
+    assert sol.info["osqp_settings"]["polishing"] is True
+    assert sol.options["osqp_options"] == {"eps_abs": 1e-5, "eps_rel": 1e-5, "polishing": True}
+    assert sol.feasible
+
+
+def test_max_iter_zero_reports_the_reference(walk):
+    sol = snapopt.solve(walk, solver="qp", max_iter=0)
+    assert sol.status == "max_iterations" and sol.iterations == 0
+    np.testing.assert_array_equal(sol.q, walk.q_ref)
+    assert sol.feasible is False
+
+
+# ---- the command line ----
+
+def _run(*args):
+    return subprocess.run([sys.executable, "-m", "snapopt", *args], capture_output=True, text=True,
+                          timeout=300)
+
+
+def _toml_value(v):
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return repr(float(v)) if isinstance(v, float) else repr(v)
+
+
+def write_model_toml(d: dict, path):
+    lines = [f"{k} = {_toml_value(v)}" for k, v in d.items() if not isinstance(v, (dict, list))]
+    for k, v in d.items():
+        if isinstance(v, dict):
+            lines += ["", f"[{k}]"] + [f"{kk} = {_toml_value(vv)}" for kk, vv in v.items()]
+    for k, v in d.items():
+        if isinstance(v, list) and v and isinstance(v[0], dict):
+            for item in v:
+                lines += ["", f"[[{k}]]"] + [f"{kk} = {_toml_value(vv)}" for kk, vv in item.items()]
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+def test_cli_qp_on_defaults(tmp_path):
+    r = _run("solve", "--solver", "qp", "--out", str(tmp_path), "--no-plots",
+             "--osqp-option", "eps_abs=1e-4", "--osqp-option", "polishing=true")
+    assert r.returncode == 0, r.stdout + r.stderr
+    d = json.loads((tmp_path / "solution.json").read_text())
+    assert d["solver"] == "qp" and d["status"] == "converged" and d["feasible"] is True
+    assert d["options"]["osqp_options"] == {"eps_abs": 1e-4, "polishing": True}
+    assert d["info"]["qp_count"] >= 2 and d["info"]["osqp_setups"] == 1
+    # the same recomputation from points and time alone as for the other backends
+    t = np.array(d["time"])
+    dt = t[1] - t[0]
+    m = np.array(d["points"]["mass"])
+    x, z = np.array(d["points"]["x"]), np.array(d["points"]["z"])
+    ax = (x[2:] - 2 * x[1:-1] + x[:-2]) / dt**2
+    az = (z[2:] - 2 * z[1:-1] + z[:-2]) / dt**2
+    zmp = (m * ((az + G) * x[1:-1] - ax * z[1:-1])).sum(1) / (m * (az + G)).sum(1)
+    np.testing.assert_allclose(zmp, np.array(d["zmp"]["x"][1:-1], float), atol=1e-12)
+    assert np.all(zmp >= np.array(d["zmp"]["lower"][1:-1]) - 1e-4)
+    assert np.all(zmp <= np.array(d["zmp"]["upper"][1:-1]) + 1e-4)
+    xd, zd = (x[2:] - x[1:-1]) / dt, (z[2:] - z[1:-1]) / dt
+    xc = (m * x[1:-1]).sum(1) / m.sum()
+    zc = (m * z[1:-1]).sum(1) / m.sum()
+    h = (m * ((z[1:-1] - zc[:, None]) * xd - (x[1:-1] - xc[:, None]) * zd)).sum(1)
+    hn = h / d["momentum"]["scale"]
+    np.testing.assert_allclose(hn, np.array(d["momentum"]["normalized"][1:-1], float), atol=1e-12)
+    assert np.all(np.abs(hn) <= d["momentum"]["band"] + 1e-4)
+    back = snapopt.load_solution(tmp_path)
+    assert back.solver == "qp" and back.feasible and back.history == d["history"]
+
+
+def test_cli_infeasible_exits_3_and_bad_setting_exits_2(tmp_path):
+    model = write_model_toml(tiny_foot_model(tight_limits=True), tmp_path / "tiny_tight.toml")
+    r = _run("solve", "--solver", "qp", "--model", str(model), "--motion", "walk", "--sample-time", "0.05",
+             "--out", str(tmp_path / "out"), "--no-plots")
+    assert r.returncode == 3, r.stdout + r.stderr
+    d = json.loads((tmp_path / "out" / "solution.json").read_text())
+    assert d["feasible"] is False and d["status"] == "infeasible"
+    r = _run("solve", "--solver", "qp", "--osqp-option", "polish=true", "--out", str(tmp_path / "bad"),
+             "--no-plots")
+    assert r.returncode == 2
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and "polish" in err[0]
+    assert not (tmp_path / "bad" / "solution.json").exists()
