@@ -645,8 +645,10 @@ def goals(rep) -> list[dict]:
         if f is None or f["p"] is None:
             add(f"{s} solve time grows no faster than K^1.2", "not measured", None)
         else:
+            bad = [r["K"] for r in rep["scaling"]["summary"] if r["solver"] == s and not r["feasible"]]
+            note = f" but not feasible at K = {', '.join(map(str, bad))}" if bad else ""
             add(f"{s} solve time grows no faster than K^1.2", f"p = {f['p']:.2f} over K = "
-                f"{', '.join(map(str, f['sizes']))}", f["p"] <= 1.2)
+                f"{', '.join(map(str, f['sizes']))}{note}", f["p"] <= 1.2 and not bad)
     pert = rep["family"]["perturb_deg"] if rep["family"] else None
     for s, target in (("nlp", 1.0), ("qp", 1.0), ("iterative", 0.9)):
         text = f"{s} family success at ±5 deg >= {target:.0%}"
