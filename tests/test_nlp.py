@@ -2,14 +2,13 @@
 import copy
 import json
 import math
-import subprocess
-import sys
 
 import casadi as ca
 import numpy as np
 import pytest
 
 import snapopt
+from support import check_recomputation, run_cli, write_model_toml
 from snapopt.errors import InputError
 from snapopt.formulation import Formulation
 from snapopt.model import load_model, model_from_dict
@@ -256,69 +255,26 @@ def test_mapped_derivatives_equal_whole_trajectory_ad():
 
 # ---------------------------------------------------------------- the command line
 
-def _run(*args):
-    return subprocess.run([sys.executable, "-m", "snapopt", *args], capture_output=True, text=True,
-                          timeout=300)
-
-
-def _toml_value(v):
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    return repr(float(v)) if isinstance(v, float) else repr(v)
-
-
-def write_model_toml(d: dict, path):
-    lines = [f"{k} = {_toml_value(v)}" for k, v in d.items() if not isinstance(v, (dict, list))]
-    for k, v in d.items():
-        if isinstance(v, dict):
-            lines += ["", f"[{k}]"] + [f"{kk} = {_toml_value(vv)}" for kk, vv in v.items()]
-    for k, v in d.items():
-        if isinstance(v, list) and v and isinstance(v[0], dict):
-            for item in v:
-                lines += ["", f"[[{k}]]"] + [f"{kk} = {_toml_value(vv)}" for kk, vv in item.items()]
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    return path
-
-
 def test_cli_nlp_on_defaults(tmp_path):
-    r = _run("solve", "--solver", "nlp", "--out", str(tmp_path), "--no-plots")
+    r = run_cli("solve", "--solver", "nlp", "--out", str(tmp_path), "--no-plots")
     assert r.returncode == 0, r.stderr
     assert "Ipopt" not in r.stdout and "EXIT" not in r.stdout   # no banner, no log
     d = json.loads((tmp_path / "solution.json").read_text())
     assert d["solver"] == "nlp" and d["status"] == "converged" and d["feasible"] is True
     assert d["info"]["return_status"] == "Solve_Succeeded" and d["iterations"] == d["info"]["iter_count"]
-    # the same recomputation from points and time as for the iterative solution
-    t = np.array(d["time"])
-    dt = t[1] - t[0]
-    m = np.array(d["points"]["mass"])
-    x, z = np.array(d["points"]["x"]), np.array(d["points"]["z"])
-    ax = (x[2:] - 2 * x[1:-1] + x[:-2]) / dt**2
-    az = (z[2:] - 2 * z[1:-1] + z[:-2]) / dt**2
-    zmp = (m * ((az + G) * x[1:-1] - ax * z[1:-1])).sum(1) / (m * (az + G)).sum(1)
-    np.testing.assert_allclose(zmp, np.array(d["zmp"]["x"][1:-1], float), atol=1e-12)
-    assert np.all(zmp >= np.array(d["zmp"]["lower"][1:-1]) - 1e-4)
-    assert np.all(zmp <= np.array(d["zmp"]["upper"][1:-1]) + 1e-4)
-    xd, zd = (x[2:] - x[1:-1]) / dt, (z[2:] - z[1:-1]) / dt
-    xc = (m * x[1:-1]).sum(1) / m.sum()
-    zc = (m * z[1:-1]).sum(1) / m.sum()
-    h = (m * ((z[1:-1] - zc[:, None]) * xd - (x[1:-1] - xc[:, None]) * zd)).sum(1)
-    hn = h / d["momentum"]["scale"]
-    np.testing.assert_allclose(hn, np.array(d["momentum"]["normalized"][1:-1], float), atol=1e-12)
-    assert np.all(np.abs(hn) <= d["momentum"]["band"] + 1e-4)
+    check_recomputation(d)   # the same check from points and time as for the other backends
     back = snapopt.load_solution(tmp_path)
     assert back.solver == "nlp" and back.feasible and back.info == d["info"]
 
 
 def test_cli_infeasible_exits_3_and_bad_option_exits_2(tmp_path):
     model = write_model_toml(foot_model(*FAR_FOOT), tmp_path / "far_foot.toml")
-    r = _run("solve", "--solver", "nlp", "--model", str(model), "--motion", "walk",
+    r = run_cli("solve", "--solver", "nlp", "--model", str(model), "--motion", "walk",
              "--out", str(tmp_path / "out"), "--no-plots", "--max-iter", "100")
     assert r.returncode == 3, r.stdout + r.stderr
     d = json.loads((tmp_path / "out" / "solution.json").read_text())
     assert d["feasible"] is False and d["status"] in ("infeasible", "failed", "max_iterations")
-    r = _run("solve", "--solver", "nlp", "--ipopt-option", "mu_strategy=sideways",
+    r = run_cli("solve", "--solver", "nlp", "--ipopt-option", "mu_strategy=sideways",
              "--out", str(tmp_path / "bad"), "--no-plots")
     assert r.returncode == 2
     assert "mu_strategy" in r.stderr and len(r.stderr.strip().splitlines()) == 1

@@ -2,14 +2,13 @@
 import copy
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import osqp
 import pytest
 
 import snapopt
+from support import check_recomputation, run_cli, write_model_toml
 from snapopt.errors import InputError
 from snapopt.model import load_model, model_from_dict
 from snapopt.problem import ANKLE_TOL, MOMENTUM_TOL, ZMP_TOL
@@ -255,70 +254,27 @@ def test_max_iter_zero_reports_the_reference(walk):
 
 # ---- the command line ----
 
-def _run(*args):
-    return subprocess.run([sys.executable, "-m", "snapopt", *args], capture_output=True, text=True,
-                          timeout=300)
-
-
-def _toml_value(v):
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    return repr(float(v)) if isinstance(v, float) else repr(v)
-
-
-def write_model_toml(d: dict, path):
-    lines = [f"{k} = {_toml_value(v)}" for k, v in d.items() if not isinstance(v, (dict, list))]
-    for k, v in d.items():
-        if isinstance(v, dict):
-            lines += ["", f"[{k}]"] + [f"{kk} = {_toml_value(vv)}" for kk, vv in v.items()]
-    for k, v in d.items():
-        if isinstance(v, list) and v and isinstance(v[0], dict):
-            for item in v:
-                lines += ["", f"[[{k}]]"] + [f"{kk} = {_toml_value(vv)}" for kk, vv in item.items()]
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    return path
-
-
 def test_cli_qp_on_defaults(tmp_path):
-    r = _run("solve", "--solver", "qp", "--out", str(tmp_path), "--no-plots",
+    r = run_cli("solve", "--solver", "qp", "--out", str(tmp_path), "--no-plots",
              "--osqp-option", "eps_abs=1e-4", "--osqp-option", "polishing=true")
     assert r.returncode == 0, r.stdout + r.stderr
     d = json.loads((tmp_path / "solution.json").read_text())
     assert d["solver"] == "qp" and d["status"] == "converged" and d["feasible"] is True
     assert d["options"]["osqp_options"] == {"eps_abs": 1e-4, "polishing": True}
     assert d["info"]["qp_count"] >= 2 and d["info"]["osqp_setups"] == 1
-    # the same recomputation from points and time alone as for the other backends
-    t = np.array(d["time"])
-    dt = t[1] - t[0]
-    m = np.array(d["points"]["mass"])
-    x, z = np.array(d["points"]["x"]), np.array(d["points"]["z"])
-    ax = (x[2:] - 2 * x[1:-1] + x[:-2]) / dt**2
-    az = (z[2:] - 2 * z[1:-1] + z[:-2]) / dt**2
-    zmp = (m * ((az + G) * x[1:-1] - ax * z[1:-1])).sum(1) / (m * (az + G)).sum(1)
-    np.testing.assert_allclose(zmp, np.array(d["zmp"]["x"][1:-1], float), atol=1e-12)
-    assert np.all(zmp >= np.array(d["zmp"]["lower"][1:-1]) - 1e-4)
-    assert np.all(zmp <= np.array(d["zmp"]["upper"][1:-1]) + 1e-4)
-    xd, zd = (x[2:] - x[1:-1]) / dt, (z[2:] - z[1:-1]) / dt
-    xc = (m * x[1:-1]).sum(1) / m.sum()
-    zc = (m * z[1:-1]).sum(1) / m.sum()
-    h = (m * ((z[1:-1] - zc[:, None]) * xd - (x[1:-1] - xc[:, None]) * zd)).sum(1)
-    hn = h / d["momentum"]["scale"]
-    np.testing.assert_allclose(hn, np.array(d["momentum"]["normalized"][1:-1], float), atol=1e-12)
-    assert np.all(np.abs(hn) <= d["momentum"]["band"] + 1e-4)
+    check_recomputation(d)   # the same check from points and time as for the other backends
     back = snapopt.load_solution(tmp_path)
     assert back.solver == "qp" and back.feasible and back.history == d["history"]
 
 
 def test_cli_infeasible_exits_3_and_bad_setting_exits_2(tmp_path):
     model = write_model_toml(tiny_foot_model(tight_limits=True), tmp_path / "tiny_tight.toml")
-    r = _run("solve", "--solver", "qp", "--model", str(model), "--motion", "walk", "--sample-time", "0.05",
+    r = run_cli("solve", "--solver", "qp", "--model", str(model), "--motion", "walk", "--sample-time", "0.05",
              "--out", str(tmp_path / "out"), "--no-plots")
     assert r.returncode == 3, r.stdout + r.stderr
     d = json.loads((tmp_path / "out" / "solution.json").read_text())
     assert d["feasible"] is False and d["status"] == "infeasible"
-    r = _run("solve", "--solver", "qp", "--osqp-option", "polish=true", "--out", str(tmp_path / "bad"),
+    r = run_cli("solve", "--solver", "qp", "--osqp-option", "polish=true", "--out", str(tmp_path / "bad"),
              "--no-plots")
     assert r.returncode == 2
     err = r.stderr.strip().splitlines()

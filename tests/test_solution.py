@@ -5,8 +5,7 @@ import numpy as np
 import pytest
 
 import snapopt
-
-G = 9.81
+from support import check_recomputation
 
 
 @pytest.fixture(scope="module")
@@ -45,23 +44,7 @@ def test_schema_keys(saved):
 def test_zmp_and_momentum_recomputed_from_points_and_time(saved):
     """Independent of snapopt: eq. (7) with central differences, h_C with forward differences."""
     _, d = saved
-    t = np.array(d["time"])
-    dt = t[1] - t[0]
-    m = np.array(d["points"]["mass"])
-    x, z = np.array(d["points"]["x"]), np.array(d["points"]["z"])
-    ax = (x[2:] - 2 * x[1:-1] + x[:-2]) / dt**2
-    az = (z[2:] - 2 * z[1:-1] + z[:-2]) / dt**2
-    zmp = (m * ((az + G) * x[1:-1] - ax * z[1:-1])).sum(1) / (m * (az + G)).sum(1)
-    np.testing.assert_allclose(zmp, np.array(d["zmp"]["x"][1:-1], float), atol=1e-12)
-    assert np.all(zmp >= np.array(d["zmp"]["lower"][1:-1]) - 1e-4)
-    assert np.all(zmp <= np.array(d["zmp"]["upper"][1:-1]) + 1e-4)
-    xd, zd = (x[2:] - x[1:-1]) / dt, (z[2:] - z[1:-1]) / dt
-    xc = (m * x[1:-1]).sum(1) / m.sum()
-    zc = (m * z[1:-1]).sum(1) / m.sum()
-    h = (m * ((z[1:-1] - zc[:, None]) * xd - (x[1:-1] - xc[:, None]) * zd)).sum(1)
-    hn = h / d["momentum"]["scale"]
-    np.testing.assert_allclose(hn, np.array(d["momentum"]["normalized"][1:-1], float), atol=1e-12)
-    assert np.all(np.abs(hn) <= d["momentum"]["band"] + 1e-4)
+    check_recomputation(d)
 
 
 def test_load_solution_round_trip(saved, walk_iterative):

@@ -7,6 +7,7 @@ so runs writing at the same time, even into the same folder, do not collide.
 from __future__ import annotations
 
 import os
+import signal
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -74,3 +75,37 @@ def atomic_write_bytes(path, data: bytes) -> Path:
 def atomic_write_text(path, text: str) -> Path:
     """Write ``text`` (UTF-8) to ``path`` atomically (flushed to disk before the rename)."""
     return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def missing_dirs(path) -> list[Path]:
+    """The folders of ``path`` that do not exist yet, deepest first (to remove them after a failure)."""
+    out, missing = Path(path).absolute(), []
+    while not out.exists() and out != out.parent:
+        missing.append(out)
+        out = out.parent
+    return missing
+
+
+def remove_empty(dirs) -> None:
+    """Remove the folders a run created (``missing_dirs``), if they are still empty."""
+    for d in dirs:
+        try:
+            d.rmdir()
+        except OSError:
+            break
+
+
+def publish(files, out: Path) -> list[Path]:
+    """Move the finished files from the staging folder into ``out`` (renames; Ctrl-C held back)."""
+    block = hasattr(signal, "pthread_sigmask")
+    if block:
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        final = []
+        for f in files:
+            os.replace(f, out / f.name)
+            final.append(out / f.name)
+        return final
+    finally:
+        if block:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)

@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import missing_dirs, publish, remove_empty
 from .errors import InputError
 
 SCHEMA = "snapopt.bench/1"
@@ -373,14 +374,14 @@ def run(args) -> int:
     family, instances, rejected = ([], [], [])
     if cfg["family"] > 0:
         family, instances, rejected = perturbed_family(problem, cfg["family"], cfg["perturb"], cfg["seed"])
-    created = _missing_dirs(args.out)
+    created = missing_dirs(args.out)
     out = prepare_out(args.out)
     try:
         report = _measure(args, cfg, opts, problem, sizes, family, instances, rejected)
         table = markdown(report)
         files = write_outputs(report, table, out)
     except BaseException:
-        _remove_empty(created)
+        remove_empty(created)
         raise
     print(table, end="")
     if not args.quiet:
@@ -457,24 +458,6 @@ def _measure(args, cfg, opts, problem, sizes, family, instances, rejected) -> di
     return report
 
 
-def _missing_dirs(path) -> list[Path]:
-    """The folders of ``path`` that do not exist yet, deepest first."""
-    out, missing = Path(path).absolute(), []
-    while not out.exists() and out != out.parent:
-        missing.append(out)
-        out = out.parent
-    return missing
-
-
-def _remove_empty(dirs) -> None:
-    """Remove the folders this run created, if they are still empty (after an error or Ctrl-C)."""
-    for d in dirs:
-        try:
-            d.rmdir()
-        except OSError:
-            break
-
-
 def write_outputs(report, table, out: Path) -> list[Path]:
     """Write every file into a staging folder inside ``out``, then rename them in together
     (an error or Ctrl-C on the way leaves none of them, and no temporary file)."""
@@ -489,19 +472,7 @@ def write_outputs(report, table, out: Path) -> list[Path]:
                  scaling_figure(report, stage / "bench_scaling.png")]
         if report["family"]:
             files.append(family_figure(report, stage / "bench_family.png"))
-        import signal
-        block = hasattr(signal, "pthread_sigmask")
-        if block:  # Ctrl-C waits until the renames are done
-            old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-        try:
-            final = []
-            for f in files:
-                os.replace(f, out / f.name)
-                final.append(out / f.name)
-        finally:
-            if block:
-                signal.pthread_sigmask(signal.SIG_SETMASK, old)
-        return final
+        return publish(files, out)
     finally:
         shutil.rmtree(stage, ignore_errors=True)
 

@@ -8,14 +8,13 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import shutil
-import signal
 import sys
 import tempfile
 import warnings
 from pathlib import Path
 
+from .atomic import missing_dirs, publish, remove_empty
 from .errors import InputError, one_line
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_INFEASIBLE, EXIT_INTERRUPT = 0, 1, 2, 3, 130
@@ -114,39 +113,6 @@ def prepare_out(path) -> Path:
     except OSError as e:
         raise InputError(f"--out {out}: cannot write there: {e.strerror or e}") from None
     return out
-
-
-def _missing_dirs(path) -> list[Path]:
-    """The folders of ``path`` that do not exist yet, deepest first (to remove them after a failure)."""
-    out, missing = Path(path).absolute(), []
-    while not out.exists() and out != out.parent:
-        missing.append(out)
-        out = out.parent
-    return missing
-
-
-def _remove_empty(dirs) -> None:
-    for d in dirs:
-        try:
-            d.rmdir()
-        except OSError:
-            break
-
-
-def _publish(files, out: Path) -> list[Path]:
-    """Move the finished files from the staging folder into ``out`` (renames; Ctrl-C held back)."""
-    block = hasattr(signal, "pthread_sigmask")
-    if block:
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        final = []
-        for f in files:
-            os.replace(f, out / f.name)
-            final.append(out / f.name)
-        return final
-    finally:
-        if block:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def solver_options(args) -> dict:
@@ -250,7 +216,7 @@ def cmd_solve(args) -> int:
     import snapopt
     problem = load_problem(args.model, args.motion, args.sample_time)
     opts = solver_options(args)
-    created = _missing_dirs(args.out)
+    created = missing_dirs(args.out)
     out = prepare_out(args.out)
     print_warnings(problem)
     stage = None
@@ -263,11 +229,11 @@ def cmd_solve(args) -> int:
         files = sol.save(stage)
         if not args.no_plots:
             files += snapopt.plot.report(sol, stage, animate=args.animate)
-        files = _publish(files, out)
+        files = publish(files, out)
     except BaseException:
         if stage is not None:
             shutil.rmtree(stage, ignore_errors=True)
-        _remove_empty(created)
+        remove_empty(created)
         raise
     shutil.rmtree(stage, ignore_errors=True)
     if not args.quiet:

@@ -112,7 +112,6 @@ def _momentum_dx_smooth(p: Problem, x, z, h, alpha, margin, mu):
     KKT system [R G^T; G 0] is banded when ordered sample by sample.
     """
     w, dt, m, N = p.w, p.dt, p.K - 1, len(p.w)
-    xd = (x[2:] - x[1:-1]) / dt
     zd = (z[2:] - z[1:-1]) / dt
     zi = z[1:-1]
     zc = (zi @ w)[:, None] / w.sum()

@@ -1,0 +1,58 @@
+"""Helpers shared by the tests: the CLI in a subprocess, a TOML writer, the recomputation check."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+G = 9.81
+
+
+def run_cli(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "snapopt", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def _toml_value(v):
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return repr(float(v)) if isinstance(v, float) else repr(v)
+
+
+def write_model_toml(d: dict, path):
+    """Write a model table (as ``Model.to_dict`` gives it) as a TOML file."""
+    lines = [f"{k} = {_toml_value(v)}" for k, v in d.items() if not isinstance(v, (dict, list))]
+    for k, v in d.items():
+        if isinstance(v, dict):
+            lines += ["", f"[{k}]"] + [f"{kk} = {_toml_value(vv)}" for kk, vv in v.items()]
+    for k, v in d.items():
+        if isinstance(v, list) and v and isinstance(v[0], dict):
+            for item in v:
+                lines += ["", f"[[{k}]]"] + [f"{kk} = {_toml_value(vv)}" for kk, vv in item.items()]
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+def check_recomputation(d: dict) -> None:
+    """Independent of snapopt: ZMP (eq. 7, central differences) and h_n (forward differences)
+    recomputed from ``points`` and ``time`` of a solution.json equal the stored values and lie
+    inside the bounds."""
+    t = np.array(d["time"])
+    dt = t[1] - t[0]
+    m = np.array(d["points"]["mass"])
+    x, z = np.array(d["points"]["x"]), np.array(d["points"]["z"])
+    ax = (x[2:] - 2 * x[1:-1] + x[:-2]) / dt**2
+    az = (z[2:] - 2 * z[1:-1] + z[:-2]) / dt**2
+    zmp = (m * ((az + G) * x[1:-1] - ax * z[1:-1])).sum(1) / (m * (az + G)).sum(1)
+    np.testing.assert_allclose(zmp, np.array(d["zmp"]["x"][1:-1], float), atol=1e-12)
+    assert np.all(zmp >= np.array(d["zmp"]["lower"][1:-1]) - 1e-4)
+    assert np.all(zmp <= np.array(d["zmp"]["upper"][1:-1]) + 1e-4)
+    xd, zd = (x[2:] - x[1:-1]) / dt, (z[2:] - z[1:-1]) / dt
+    xc = (m * x[1:-1]).sum(1) / m.sum()
+    zc = (m * z[1:-1]).sum(1) / m.sum()
+    h = (m * ((z[1:-1] - zc[:, None]) * xd - (x[1:-1] - xc[:, None]) * zd)).sum(1)
+    hn = h / d["momentum"]["scale"]
+    np.testing.assert_allclose(hn, np.array(d["momentum"]["normalized"][1:-1], float), atol=1e-12)
+    assert np.all(np.abs(hn) <= d["momentum"]["band"] + 1e-4)
