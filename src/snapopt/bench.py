@@ -421,12 +421,13 @@ def _measure(args, cfg, opts, problem, sizes, family, instances, rejected) -> di
 
     head_summary = [_summary(head[s]) for s in solvers]
     scaling_summary = [_summary(scaling[(s, p.K)]) for s in solvers for p in sizes]
-    fits = {s: fit_exponent([(r["K"], r["solve_median_s"]) for r in scaling_summary if r["solver"] == s])
-            for s in solvers}
+    # fits over the feasible sizes only: a solve that gave up early is fast for the wrong reason
+    fits = {s: fit_exponent([(r["K"], r["solve_median_s"]) for r in scaling_summary
+                             if r["solver"] == s and r["feasible"]]) for s in solvers}
     for s in solvers:  # the same fit of the time per iteration: separates cost per step from step count
         fits[s]["per_iteration"] = fit_exponent(
             [(r["K"], r["solve_median_s"] / r["iterations"]) for r in scaling_summary
-             if r["solver"] == s and r["solve_median_s"] is not None and r["iterations"]])
+             if r["solver"] == s and r["feasible"] and r["solve_median_s"] is not None and r["iterations"]])
     fam_summary = _family_summary(fam, solvers) if family else []
 
     report = {
@@ -692,7 +693,7 @@ def markdown(rep) -> str:
     Ks = sorted({r["K"] for r in sc["summary"]})
     L += ["", "### Scaling: median solve time [ms] against K (build excluded; * = not feasible)", ""]
     L.append("| solver | " + " | ".join(f"K = {k}" for k in Ks)
-             + " | p (time ∝ K^p) | p of time per iteration | iterations at each K | build at each K |")
+             + " | p (time ∝ K^p, feasible sizes) | p of time per iteration | iterations at each K | build at each K |")
     L.append("|---|" + "---:|" * len(Ks) + "---:|---:|---|---|")
     for s in o["solvers"]:
         by = {r["K"]: r for r in sc["summary"] if r["solver"] == s}
