@@ -63,3 +63,12 @@ def test_python_dash_m_entry_point(tmp_path):
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "solution.json").exists()
+
+
+def test_rerun_removes_an_earlier_runs_figures(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["solve", "--out", str(out), "-q"]) == 0
+    assert (out / "stick.png").exists()
+    assert main(["solve", "--out", str(out), "--no-plots"]) == 0
+    assert not (out / "stick.png").exists() and (out / "solution.json").exists()
+    assert "removed zmp.png" in capsys.readouterr().out

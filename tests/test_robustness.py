@@ -96,8 +96,9 @@ HARD = {
     "tiny_foot": ("--model", lambda: _model_text(heel=0.00001, toe=0.00001), True),
     # a step in 0.3 s with the trunk flung 110 deg and back: the ZMP runs metres off the foot
     "violent_motion": ("--motion", _violent_text, True),
-    # a band of 1e-6 is below the momentum tolerance (MOMENTUM_TOL = 1e-4, absolute in h_n),
-    # so a solver may legitimately reach it; whatever happens, the ending must be honest
+    # a band of 1e-6 (tolerance: 1 % of the band): hard, but the 9-joint model can counter-rotate
+    # trunk and arms, and the iterative scheme does reach |h_n| <= 1.01e-6 (2.6 deg RMS from the
+    # snapshots), so the verdict may be feasible; the check below holds it to the tight band
     "band_1e-6": ("--motion", lambda: _walk_text().replace("band = 0.02 ", "band = 1e-6 "), False),
 }
 
@@ -118,7 +119,10 @@ def test_hard_problem_ends_honestly(case, tmp_path, capsys):
     if d["feasible"]:
         # a legitimate answer: converged, exit 0, and the evaluator agrees criterion by criterion
         assert code == 0 and d["status"] == "converged"
-        assert d["metrics"]["max_zmp_violation_m"] <= 1e-4 and d["metrics"]["max_momentum_violation"] <= 1e-4
+        assert d["metrics"]["max_zmp_violation_m"] <= 1e-4
+        assert d["metrics"]["max_momentum_violation"] <= 0.01 * d["motion"]["band"]
+        hn = [v for v in d["momentum"]["normalized"] if v is not None]
+        assert max(abs(v) for v in hn) <= 1.01 * d["motion"]["band"]
     else:
         assert code == 3 and d["status"] in STATUSES_NOT_OK
     # the metrics show how far it got

@@ -69,3 +69,42 @@ def test_trajectory_csv(saved, walk_iterative):
     mid = rows[51].split(",")
     assert float(mid[header.index("zmp_x_m")]) == pytest.approx(walk_iterative.zmp[50])
     assert "nan" not in (out / "trajectory.csv").read_text().lower()
+
+
+def test_weights_and_smoothness_survive_a_round_trip(tmp_path):
+    p = snapopt.Problem("paper", "walk", weights=[3.0] * 9, smoothness=1e-4)
+    sol = snapopt.solve(p)
+    sol.save(tmp_path)
+    back = snapopt.load_solution(tmp_path)
+    np.testing.assert_array_equal(back.problem.weights, 3.0)
+    assert back.problem.smoothness == 1e-4
+    assert back.metrics["objective"] == pytest.approx(sol.metrics["objective"], rel=1e-12)
+
+
+def test_malformed_solution_is_input_error(saved, tmp_path):
+    from snapopt.cli import main
+    _, d = saved
+    broken = dict(d)
+    del broken["model"]
+    (tmp_path / "solution.json").write_text(json.dumps(broken))
+    with pytest.raises(snapopt.InputError, match="missing required field 'model'"):
+        snapopt.load_solution(tmp_path)
+    assert main(["plot", str(tmp_path / "solution.json"), "--out", str(tmp_path / "figs")]) == 2
+
+
+def test_tolerances_shrink_with_a_small_foot_or_band():
+    from snapopt.model import model_from_dict
+    from snapopt.motion import motion_from_dict
+    md = snapopt.load_model("paper").to_dict()
+    md["foot"] = {"heel": 0.002, "toe": 0.003}
+    mo = snapopt.load_motion("walk").to_dict()
+    mo["band"] = 1e-3
+    p = snapopt.Problem(model_from_dict(md), motion_from_dict(mo))
+    assert p.zmp_tol == pytest.approx(5e-5) and p.momentum_tol == pytest.approx(1e-5)
+    assert snapopt.Problem("paper", "walk").zmp_tol == 1e-4
+
+
+def test_converged_but_not_feasible_says_why(walk_problem):
+    s = snapopt.solve(walk_problem, paper_exact=True)   # drifts the swing ankle 4.4 mm
+    assert s.status == "converged" and not s.feasible
+    assert "evaluator finds the trajectory not feasible" in s.message and "swing ankle" in s.message

@@ -358,12 +358,9 @@ def run(args) -> int:
     opts = solver_options(args, solvers)
     problem = load_problem(args.model, args.motion)
     sizes = []
-    from . import motion as _motion
-    most = getattr(_motion, "MAX_SAMPLES", None)
+    from .problem import check_sample_time
     for dt in cfg["sample_times"]:
-        if most is not None and problem.motion.duration / dt > most:
-            raise InputError(f"--sample-times: {dt:g} s over {problem.motion.duration:g} s gives "
-                             f"{problem.motion.duration / dt:.3g} samples; at most {most} are allowed")
+        check_sample_time(dt, problem.motion.duration, "--sample-times", f" of motion {problem.motion.name!r}")
         try:
             p = Problem(problem.model, problem.motion, sample_time=dt)
         except InputError as e:

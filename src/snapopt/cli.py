@@ -7,7 +7,6 @@ written); 2 bad input or usage (one line naming the file and field; nothing writ
 from __future__ import annotations
 
 import argparse
-import math
 import shutil
 import sys
 import tempfile
@@ -159,18 +158,9 @@ def _resolve_ref(value, kind: str, owner: str, field: str) -> Path:
 
 def check_sample_time(sample_time, motion) -> None:
     """The --sample-time override against the motion it applies to."""
-    from .motion import MAX_SAMPLES
-    if sample_time is None:
-        return
-    dt = float(sample_time)
-    if not math.isfinite(dt) or dt <= 0:
-        raise InputError(f"--sample-time: must be a finite number > 0, got {sample_time:g}")
-    if dt > motion.duration:
-        raise InputError(f"--sample-time: {dt:g} s is larger than the duration {motion.duration:g} s "
-                         f"of motion {motion.name!r}")
-    if motion.duration / dt > MAX_SAMPLES:
-        raise InputError(f"--sample-time: {dt:g} s over {motion.duration:g} s gives "
-                         f"{motion.duration / dt:.3g} samples; at most {MAX_SAMPLES} are allowed")
+    if sample_time is not None:
+        from .problem import check_sample_time as check
+        check(sample_time, motion.duration, "--sample-time", f" of motion {motion.name!r}")
 
 
 def load_problem(model_arg, motion_arg, sample_time=None):
@@ -210,6 +200,10 @@ def print_warnings(problem) -> None:
         print(f"warning: {w}", file=sys.stderr)
 
 
+OUTPUTS = ("solution.json", "trajectory.csv", "zmp.png", "momentum.png", "convergence.png",
+           "stick.png", "animation.gif")
+
+
 def cmd_solve(args) -> int:
     """Validate everything, solve, then write every file into a staging folder inside ``--out``
     and move them in at the end: an interrupted or failed run leaves no partial files."""
@@ -218,7 +212,8 @@ def cmd_solve(args) -> int:
     opts = solver_options(args)
     created = missing_dirs(args.out)
     out = prepare_out(args.out)
-    print_warnings(problem)
+    if not args.quiet:
+        print_warnings(problem)
     stage = None
     try:
         with warnings.catch_warnings():
@@ -230,6 +225,9 @@ def cmd_solve(args) -> int:
         if not args.no_plots:
             files += snapopt.plot.report(sol, stage, animate=args.animate)
         files = publish(files, out)
+        stale = [out / n for n in OUTPUTS if n not in {f.name for f in files} and (out / n).exists()]
+        for f in stale:   # an earlier run's figures must not pass for this run's
+            f.unlink()
     except BaseException:
         if stage is not None:
             shutil.rmtree(stage, ignore_errors=True)
@@ -240,7 +238,8 @@ def cmd_solve(args) -> int:
         print(sol.summary())
         if sol.message:
             print(f"note: {sol.message}")
-        print(f"wrote {', '.join(f.name for f in files)} to {out}")
+        print(f"wrote {', '.join(f.name for f in files)} to {out}"
+              + (f"; removed {', '.join(f.name for f in stale)} of an earlier run" if stale else ""))
     if args.show and not args.no_plots:
         snapopt.plot._show([f for f in files if f.suffix == ".png"])
     return EXIT_OK if sol.feasible else EXIT_INFEASIBLE

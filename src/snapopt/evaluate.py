@@ -6,7 +6,7 @@ import math
 import numpy as np
 
 from . import physics
-from .problem import ANKLE_TOL, MOMENTUM_TOL, ZMP_TOL, Problem
+from .problem import Problem
 
 LIMIT_TOL = 1e-9  # rad
 
@@ -25,7 +25,7 @@ def evaluate(problem: Problem, q: np.ndarray) -> dict:
     ankle = np.hstack([ax, az])
     zmp = np.full(K + 1, np.nan)
     fz = np.full(K + 1, np.nan)
-    zmp[1:-1], fz[1:-1], _ = physics.zmp_trajectory(x, z, p.w, p.dt)
+    zmp[1:-1], fz[1:-1], minus_my = physics.zmp_trajectory(x, z, p.w, p.dt)
     h = np.full(K + 1, np.nan)
     h[1:-1] = physics.momentum_trajectory(x, z, p.w, p.dt)
     hn = h / p.scale
@@ -33,7 +33,7 @@ def evaluate(problem: Problem, q: np.ndarray) -> dict:
     inner = slice(1, K)
     zmp_v = np.maximum.reduce([p.zmp_lower[inner] - zmp[inner], zmp[inner] - p.zmp_upper[inner],
                                np.zeros(K - 1)])
-    zmp_v = np.where(fz[inner] > 0, zmp_v, unloaded_violation(p, fz[inner], fz[inner] * zmp[inner]))
+    zmp_v = np.where(fz[inner] > 0, zmp_v, unloaded_violation(p, fz[inner], minus_my))
     mom_v = np.maximum(np.abs(hn[inner]) - p.band_n, 0.0)
     ankle_err = np.linalg.norm(ankle - p.ankle_ref, axis=1)
     lim_v = np.maximum.reduce([p.limits[:, 0] - q, q - p.limits[:, 1], np.zeros_like(q)])
@@ -51,9 +51,9 @@ def evaluate(problem: Problem, q: np.ndarray) -> dict:
         "max_abs_momentum": _max(np.abs(hn[inner])),
         "min_normal_force_N": float(np.min(fz[inner])) if np.all(np.isfinite(fz[inner])) else -math.inf,
     }
-    feasible = (finite and metrics["max_zmp_violation_m"] <= ZMP_TOL
-                and metrics["max_momentum_violation"] <= MOMENTUM_TOL
-                and metrics["max_swing_ankle_error_m"] <= ANKLE_TOL + 1e-9
+    feasible = (finite and metrics["max_zmp_violation_m"] <= p.zmp_tol
+                and metrics["max_momentum_violation"] <= p.momentum_tol
+                and metrics["max_swing_ankle_error_m"] <= p.ankle_tol + 1e-9
                 and metrics["max_limit_violation_deg"] <= math.degrees(LIMIT_TOL))
     return {"q": q, "x": x, "z": z, "ankle": ankle, "zmp": zmp, "fz": fz, "h": h, "hn": hn,
             "cm": np.hstack([xc, zc]), "zmp_violation": zmp_v, "momentum_violation": mom_v,

@@ -10,7 +10,7 @@ from scipy.interpolate import CubicSpline, PchipInterpolator, make_interp_spline
 from . import physics
 from .errors import InputError
 from .model import Model, load_model
-from .motion import Motion, load_motion
+from .motion import MAX_SAMPLES, Motion, load_motion
 
 ZMP_TOL = 1e-4       # m
 MOMENTUM_TOL = 1e-4  # in the band's units (h_n for a normalised band)
@@ -21,6 +21,23 @@ SMOOTHNESS = 1e-6    # s^4, default lambda of the objective
 
 class GroundWarning(UserWarning):
     """The reference swing ankle dips below the ground (z < 0) by more than GROUND_TOL."""
+
+
+def check_sample_time(dt, duration: float, field: str = "sample_time", what: str = "") -> float:
+    """A sample time [s] for a motion of ``duration`` s: finite, > 0, <= duration, and at most
+    MAX_SAMPLES samples. InputError naming ``field`` otherwise. Returns it as a float."""
+    try:
+        dt = float(dt)
+    except (TypeError, ValueError):
+        raise InputError(f"{field}: expected a number, got {dt!r}") from None
+    if not math.isfinite(dt) or dt <= 0:
+        raise InputError(f"{field}: must be a finite number > 0, got {dt:g}")
+    if dt > duration:
+        raise InputError(f"{field}: {dt:g} s is larger than the duration {duration:g} s{what}")
+    if duration / dt > MAX_SAMPLES:
+        raise InputError(f"{field}: {dt:g} s over {duration:g} s gives {duration / dt:.3g} samples; "
+                         f"at most {MAX_SAMPLES} are allowed")
+    return dt
 
 
 def interpolate(motion: Motion, joints: list[str], t: np.ndarray) -> np.ndarray:
@@ -53,9 +70,8 @@ class Problem:
         self.motion = load_motion(motion)
         self.motion.check_against(self.model)
         m = self.motion
-        dt = m.sample_time if sample_time is None else float(sample_time)
-        if not (math.isfinite(dt) and 0 < dt <= m.duration):
-            raise InputError(f"sample_time: must lie in (0, duration = {m.duration:g}] s, got {dt:g}")
+        dt = m.sample_time if sample_time is None else check_sample_time(
+            sample_time, m.duration, "sample_time", f" of motion {m.name!r}")
         self.K = max(2, int(round(m.duration / dt)))
         self.dt = m.duration / self.K
         self.t = np.linspace(0.0, m.duration, self.K + 1)
@@ -92,10 +108,17 @@ class Problem:
             self.scale = 1.0
         self.band_n = m.band                   # in reported units (h_n or kg m^2/s)
         self.band = m.band * self.scale        # kg m^2/s on h_C,y
+        # feasibility tolerances: 1e-4 (m, band units), or 1 % of a smaller foot or band
+        self.zmp_tol = min(ZMP_TOL, 0.01 * (self.model.heel + self.model.toe))
+        self.momentum_tol = min(MOMENTUM_TOL, 0.01 * self.band_n)
+        self.ankle_tol = ANKLE_TOL
         self.weights = np.ones(len(self.joints)) if weights is None else np.asarray(weights, float)
-        if self.weights.shape != (len(self.joints),) or not np.all(np.isfinite(self.weights)):
-            raise InputError(f"weights: expected {len(self.joints)} finite numbers")
+        if (self.weights.shape != (len(self.joints),) or not np.all(np.isfinite(self.weights))
+                or np.any(self.weights < 0)):
+            raise InputError(f"weights: expected {len(self.joints)} finite numbers >= 0 (one per joint)")
         self.smoothness = float(smoothness)
+        if not math.isfinite(self.smoothness) or self.smoothness < 0:
+            raise InputError(f"smoothness: must be a finite number >= 0 (s^4), got {smoothness!r}")
 
     @property
     def n(self) -> int:

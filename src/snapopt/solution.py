@@ -12,7 +12,7 @@ import numpy as np
 
 from .atomic import atomic_write_text
 from .evaluate import evaluate
-from .problem import Problem
+from .problem import SMOOTHNESS, Problem
 
 SCHEMA = "snapopt.solution/1"
 STATUSES = ("converged", "max_iterations", "infeasible", "failed")
@@ -62,6 +62,10 @@ class Solution:
                 f"the solver reports convergence but the vertical ground force F_z = {fz[k - 1]:.3g} N "
                 f"<= 0 at sample {k} (t = {self.problem.t[k]:.3f} s): the stance foot would leave the ground")
             self.status = "failed"
+        elif self.status == "converged" and not self.evaluation["feasible"]:
+            self.message = (self.message + "; " if self.message else "") + (
+                "the solver's own criteria hold, but the evaluator finds the trajectory not feasible: "
+                + ", ".join(_shortfalls(self.problem, self.evaluation["metrics"])))
 
     # ---- convenient views ----
     @property
@@ -108,6 +112,8 @@ class Solution:
             "solve_time_s": float(self.solve_time_s),
             "build_time_s": float(self.build_time_s),
             "sample_time": p.dt,
+            "weights": p.weights,
+            "smoothness": p.smoothness,
             "units": {"time": "s", "q": "rad", "points": "m", "zmp": "m", "mass": "kg",
                       "momentum.normalized": "1 (h_C,y / scale)" if p.motion.band_kind == "normalized"
                       else "kg m^2/s (absolute band, scale = 1)",
@@ -156,6 +162,21 @@ class Solution:
         return buf.getvalue()
 
 
+def _shortfalls(p: Problem, m: dict) -> list[str]:
+    """Which feasibility checks of the evaluator fail, in words."""
+    out = []
+    if not m["max_zmp_violation_m"] <= p.zmp_tol:
+        out.append(f"ZMP {m['max_zmp_violation_m'] * 1000:.3g} mm outside the foot")
+    if not m["max_momentum_violation"] <= p.momentum_tol:
+        out.append(f"|h_n| {m['max_momentum_violation']:.3g} beyond the band")
+    if not m["max_swing_ankle_error_m"] <= p.ankle_tol + 1e-9:
+        out.append(f"swing ankle {m['max_swing_ankle_error_m'] * 1000:.3g} mm off its path "
+                   f"(tolerance {p.ankle_tol * 1000:g} mm)")
+    if m["max_limit_violation_deg"] > 0:
+        out.append(f"a joint {m['max_limit_violation_deg']:.3g} deg beyond its limit")
+    return out or ["non-finite values"]
+
+
 def _zmp_block(p: Problem, e: dict) -> dict:
     return {"x": e["zmp"], "lower": p.zmp_lower, "upper": p.zmp_upper}
 
@@ -197,10 +218,19 @@ def load_solution(path) -> Solution:
         raise InputError(f"{path}: cannot read solution: {e}") from None
     if not isinstance(d, dict) or d.get("schema") != SCHEMA:
         raise InputError(f"{path}: schema: expected {SCHEMA!r}, got {d.get('schema') if isinstance(d, dict) else None!r}")
-    model = model_from_dict(d["model"], source=f"{path}:model")
-    motion = motion_from_dict(d["motion"]["definition"], source=f"{path}:motion")
-    problem = Problem(model, motion, sample_time=d["sample_time"])
-    return Solution(problem=problem, solver=d["solver"], q=np.array(d["q"], dtype=float),
-                    status=d["status"], iterations=d["iterations"], solve_time_s=d["solve_time_s"],
-                    build_time_s=d.get("build_time_s", 0.0), history=d.get("history", []),
-                    info=d.get("info", {}), message=d.get("message", ""), options=d.get("options", {}))
+    try:
+        model = model_from_dict(d["model"], source=f"{path}:model")
+        motion = motion_from_dict(d["motion"]["definition"], source=f"{path}:motion")
+        problem = Problem(model, motion, sample_time=d["sample_time"], weights=d.get("weights"),
+                          smoothness=d.get("smoothness", SMOOTHNESS))
+        q = np.array(d["q"], dtype=float)
+        if q.shape != (problem.K + 1, problem.n):
+            raise InputError(f"{path}: q: expected [{problem.K + 1}][{problem.n}] angles, got shape {q.shape}")
+        return Solution(problem=problem, solver=str(d["solver"]), q=q, status=d["status"],
+                        iterations=int(d["iterations"]), solve_time_s=float(d["solve_time_s"]),
+                        build_time_s=float(d.get("build_time_s", 0.0)), history=d.get("history", []),
+                        info=d.get("info", {}), message=d.get("message", ""), options=d.get("options", {}))
+    except KeyError as e:
+        raise InputError(f"{path}: missing required field {e.args[0]!r}") from None
+    except (TypeError, ValueError) as e:   # wrong types, or a status that is not one of STATUSES
+        raise InputError(f"{path}: malformed solution: {e}") from None

@@ -35,7 +35,7 @@ from scipy.linalg import solve_banded
 from .. import physics
 from ..errors import InputError
 from ..evaluate import unloaded_violation
-from ..problem import MOMENTUM_TOL, ZMP_TOL, Problem
+from ..problem import Problem
 from ..solution import Solution
 
 DEFAULTS = dict(alpha=0.8, max_iter=100, paper_exact=False, momentum_step="smooth", smoothing_time=0.02,
@@ -250,7 +250,7 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
         if not (np.isfinite(zmax) and np.isfinite(hmax)):
             status, message = "failed", f"non-finite criteria at iteration {it}"
             break
-        if zmax <= ZMP_TOL and hmax <= MOMENTUM_TOL:
+        if zmax <= p.zmp_tol and hmax <= p.momentum_tol:
             status = "converged"
             break
         if score < best * (1 - 1e-3):
