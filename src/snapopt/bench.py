@@ -420,11 +420,12 @@ def _measure(args, cfg, opts, problem, sizes, family, instances, rejected) -> di
     scaling_summary = [_summary(scaling[(s, p.K)]) for s in solvers for p in sizes]
     # fits over the feasible sizes only: a solve that gave up early is fast for the wrong reason
     fits = {s: fit_exponent([(r["K"], r["solve_median_s"]) for r in scaling_summary
-                             if r["solver"] == s and r["feasible"]]) for s in solvers}
+                             if r["solver"] == s and r["feasible_runs"] == r["runs"]]) for s in solvers}
     for s in solvers:  # the same fit of the time per iteration: separates cost per step from step count
         fits[s]["per_iteration"] = fit_exponent(
             [(r["K"], r["solve_median_s"] / r["iterations"]) for r in scaling_summary
-             if r["solver"] == s and r["feasible"] and r["solve_median_s"] is not None and r["iterations"]])
+             if r["solver"] == s and r["feasible_runs"] == r["runs"] and r["solve_median_s"] is not None
+             and r["iterations"]])
     fam_summary = _family_summary(fam, solvers) if family else []
 
     report = {
@@ -462,9 +463,10 @@ def write_outputs(report, table, out: Path) -> list[Path]:
     import shutil
     import tempfile
     from .atomic import atomic_write_text
+    from .solution import jsonable
     stage = Path(tempfile.mkdtemp(prefix=".snapopt-bench-", dir=out))
     try:
-        files = [atomic_write_text(stage / "bench.json", json.dumps(_jsonable(report), indent=1, allow_nan=False)),
+        files = [atomic_write_text(stage / "bench.json", json.dumps(jsonable(report), indent=1, allow_nan=False)),
                  atomic_write_text(stage / "bench.csv", to_csv(report)),
                  atomic_write_text(stage / "bench.md", table),
                  scaling_figure(report, stage / "bench_scaling.png")]
@@ -614,7 +616,8 @@ def goals(rep) -> list[dict]:
         if f is None or f["p"] is None:
             add(f"{s} solve time grows no faster than K^1.2", "not measured", None)
         else:
-            bad = [r["K"] for r in rep["scaling"]["summary"] if r["solver"] == s and not r["feasible"]]
+            bad = [r["K"] for r in rep["scaling"]["summary"]
+                   if r["solver"] == s and r["feasible_runs"] != r["runs"]]
             note = f" but not feasible at K = {', '.join(map(str, bad))}" if bad else ""
             add(f"{s} solve time grows no faster than K^1.2", f"p = {f['p']:.2f} over K = "
                 f"{', '.join(map(str, f['sizes']))}{note}", f["p"] <= 1.2 and not bad)
@@ -770,40 +773,7 @@ def to_csv(rep) -> str:
     return buf.getvalue()
 
 
-def _jsonable(o):
-    """numpy to plain Python, NaN/inf to null (no NaN in bench.json), tuple keys never occur."""
-    if isinstance(o, dict):
-        return {str(k): _jsonable(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_jsonable(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return _jsonable(o.tolist())
-    if isinstance(o, (bool, np.bool_)):
-        return bool(o)
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (float, np.floating)):
-        f = float(o)
-        return f if math.isfinite(f) else None
-    return o
-
-
 # ---------------------------------------------------------------- figures
-
-def _fig(w, h):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    fig = Figure(figsize=(w, h), dpi=130, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _save(fig, path: Path) -> Path:
-    from .atomic import atomic_path
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
-    return path
-
 
 def _null():
     from matplotlib.ticker import NullFormatter
@@ -824,6 +794,7 @@ def _subtitle(rep) -> str:
 
 
 def scaling_figure(rep, path: Path) -> Path:
+    from .plot import _fig, _save
     """Log–log median solve time against K per solver, min–max bars, the fitted K^p dashed."""
     fig = _fig(6.4, 4.2)
     ax = fig.add_subplot()
@@ -866,6 +837,7 @@ def scaling_figure(rep, path: Path) -> Path:
 
 
 def family_figure(rep, path: Path) -> Path:
+    from .plot import _fig, _save
     """Success rate per solver (bars) and the distribution of solve times (dots; x = not feasible)."""
     fam = rep["family"]
     solvers = rep["options"]["solvers"]

@@ -120,8 +120,7 @@ def _constraints(pb: Problem, Fz, mMy, h, ankle, lo, hi, band, aref):
 
 def _objective(pb: Problem, qm, q, qp, qref, dt):
     """sum ||W(q - q_ref)||^2 + lambda ||(qp - 2q + qm)/dt^2||^2 over the columns (samples)."""
-    W = ca.repmat(ca.DM(pb.weights), 1, q.shape[1])
-    return ca.sumsqr((q - qref) * W) + pb.smoothness * ca.sumsqr((qp - 2 * q + qm) / dt**2)
+    return physics.tracking_objective(qm, q, qp, qref, pb.weights, pb.smoothness, dt)
 
 
 STAGE_INPUTS = ["q_prev", "q", "q_next", "q_ref", "zmp_lower", "zmp_upper", "band", "ankle_ref", "dt"]

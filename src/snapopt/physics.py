@@ -91,6 +91,18 @@ def cm_momentum(x, xp, z, zp, w, dt):
     return _mm((z - zc) * xd - (x - xc) * zd, w[:, None])
 
 
+def tracking_objective(qm, q, qp, qref, weights, smoothness, dt):
+    """sum_k ||W(q^k - q_ref^k)||^2 + lambda sum_k ||(q^{k+1} - 2q^k + q^{k-1})/dt^2||^2.
+
+    The objective every backend reports. qm, q, qp are the angles at k-1, k, k+1: numpy
+    arrays with samples as rows [.., n], or CasADi matrices with samples as columns [n, ..].
+    """
+    if _sym(q):
+        W = ca.repmat(ca.DM(weights), 1, q.shape[1])
+        return ca.sumsqr((q - qref) * W) + smoothness * ca.sumsqr((qp - 2 * q + qm) / dt**2)
+    return float(np.sum(((q - qref) * weights) ** 2) + smoothness * np.sum(((qp - 2 * q + qm) / dt**2) ** 2))
+
+
 # ---- trajectory-level numpy helpers (interior samples k = 1..K-1) ----
 
 def zmp_trajectory(x, z, w, dt, g=G):

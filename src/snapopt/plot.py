@@ -73,13 +73,19 @@ def convergence_figure(sol):
     fig = _fig()
     ax = fig.add_subplot()
     h = sol.history
-    if h:
-        it = [r.get("iteration", i) for i, r in enumerate(h)]
-        zv = np.maximum([r.get("max_zmp_violation_m", np.nan) for r in h], FLOOR)
-        mv = np.maximum([r.get("max_momentum_violation", np.nan) for r in h], FLOOR)
-        ax.semilogy(it, zv, "o-", ms=3, label="max ZMP violation [m]")
-        ax.semilogy(it, mv, "s-", ms=3, label="max |h_n| − band")
-    ax.axhline(1e-4, color="0.4", ls=":", lw=1, label="tolerance 1e-4")
+    series = (("max_zmp_violation_m", "o-", "max ZMP violation [m]"),
+              ("max_momentum_violation", "s-", "max |h_n| − band"),
+              ("max_constraint_violation", "^-", "max constraint violation (solver's scaled units)"))
+    for key, style, label in series:
+        rows = [(r.get("iteration", i), r[key]) for i, r in enumerate(h) if r.get(key) is not None]
+        if rows:
+            it, v = zip(*rows)
+            ax.semilogy(it, np.maximum(v, FLOOR), style, ms=3, label=label)
+    if not h:
+        ax.text(0.5, 0.5, "no iteration history", transform=ax.transAxes, ha="center", color="0.4")
+    tols = {sol.problem.zmp_tol, sol.problem.momentum_tol}
+    for tol in sorted(tols):
+        ax.axhline(tol, color="0.4", ls=":", lw=1, label=f"tolerance {tol:g}")
     ax.set_xlabel("iteration")
     ax.set_ylabel(f"violation (0 drawn at {FLOOR:g})")
     ax.set_title(_title(sol), fontsize=9)

@@ -131,9 +131,8 @@ class Problem:
 
     def objective(self, q: np.ndarray) -> float:
         """sum_k ||W(q^k - q_ref^k)||^2 + lambda sum_k ||(q^{k+1} - 2q^k + q^{k-1})/dt^2||^2, k = 1..K-1."""
-        dev = (q[1:-1] - self.q_ref[1:-1]) * self.weights
-        acc = (q[2:] - 2 * q[1:-1] + q[:-2]) / self.dt**2
-        return float(np.sum(dev**2) + self.smoothness * np.sum(acc**2))
+        return physics.tracking_objective(q[:-2], q[1:-1], q[2:], self.q_ref[1:-1], self.weights,
+                                          self.smoothness, self.dt)
 
     def __repr__(self) -> str:
         return (f"Problem(model={self.model.name!r}, motion={self.motion.name!r}, K={self.K}, "

@@ -138,7 +138,7 @@ class Solution:
             "info": self.info,
             "options": self.options,
         }
-        return _jsonable(d)
+        return jsonable(d)
 
     def save(self, directory) -> list[Path]:
         """Write ``solution.json`` and ``trajectory.csv`` into ``directory`` (atomically)."""
@@ -185,21 +185,21 @@ def _momentum_block(p: Problem, e: dict) -> dict:
     return {"normalized": e["hn"], "h_cy": e["h"], "band": p.band_n, "scale": p.scale}
 
 
-def _jsonable(o):
-    """numpy to lists; NaN and inf to null (never NaN in a file)."""
+def jsonable(o):
+    """numpy to plain Python, NaN and inf to null (never NaN in a file), keys to strings."""
     if isinstance(o, dict):
-        return {k: _jsonable(v) for k, v in o.items()}
+        return {str(k): jsonable(v) for k, v in o.items()}
     if isinstance(o, (list, tuple)):
-        return [_jsonable(v) for v in o]
+        return [jsonable(v) for v in o]
     if isinstance(o, np.ndarray):
-        return _jsonable(o.tolist())
-    if isinstance(o, (np.floating, float)):
+        return jsonable(o.tolist())
+    if isinstance(o, (bool, np.bool_)):
+        return bool(o)
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, (float, np.floating)):
         f = float(o)
         return f if math.isfinite(f) else None
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, np.bool_):
-        return bool(o)
     return o
 
 
