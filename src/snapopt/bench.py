@@ -159,8 +159,6 @@ def resolve_config(args) -> dict:
         raise InputError(f"--perturb: must be >= 0 degrees, got {cfg['perturb']:g}")
     if cfg["seed"] < 0:
         raise InputError(f"--seed: must be >= 0, got {cfg['seed']}")
-    if args.max_iter is not None and args.max_iter < 0:
-        raise InputError(f"--max-iter: must be >= 0, got {args.max_iter}")
     cfg["solvers"] = parse_solvers(args.solvers)
     cfg["quick"] = bool(args.quick)
     return cfg
@@ -168,24 +166,17 @@ def resolve_config(args) -> dict:
 
 def solver_options(args, solvers) -> dict:
     """Per solver, the options the command line gives (empty: the solver's documented defaults)."""
-    from .cli import SOLVER_FLAGS, _kv
-    given = {"paper_exact": args.paper_exact or None, "warm_start": args.warm_start,
-             "ipopt_options": _kv(args.ipopt_option, "--ipopt-option") or None,
-             "osqp_options": _kv(args.osqp_option, "--osqp-option") or None}
+    from .cli import SOLVER_FLAGS, flag_options
+    given = flag_options(args)
     opts = {s: {} for s in solvers}
     for key, value in given.items():
-        if value is None:
-            continue
-        flag, owners = SOLVER_FLAGS[key]
+        owners = SOLVER_FLAGS[key][1] if key in SOLVER_FLAGS else solvers
         hit = [s for s in solvers if s in owners]
         if not hit:
-            raise InputError(f"{flag}: applies to solver {' or '.join(owners)}, which is not in "
-                             f"--solvers {','.join(solvers)}")
+            raise InputError(f"{SOLVER_FLAGS[key][0]}: applies to solver {' or '.join(owners)}, which is "
+                             f"not in --solvers {','.join(solvers)}")
         for s in hit:
             opts[s][key] = value
-    if args.max_iter is not None:
-        for s in solvers:
-            opts[s]["max_iter"] = args.max_iter
     return opts
 
 

@@ -114,25 +114,28 @@ def prepare_out(path) -> Path:
     return out
 
 
+def flag_options(args) -> dict:
+    """The solver options the command line gives (keyword -> value), ``--max-iter`` checked."""
+    given = {"paper_exact": args.paper_exact or None, "warm_start": args.warm_start,
+             "ipopt_options": _kv(args.ipopt_option, "--ipopt-option") or None,
+             "osqp_options": _kv(args.osqp_option, "--osqp-option") or None}
+    out = {k: v for k, v in given.items() if v is not None}
+    if args.max_iter is not None:
+        if args.max_iter < 0:
+            raise InputError(f"--max-iter: must be >= 0, got {args.max_iter}")
+        out["max_iter"] = args.max_iter
+    return out
+
+
 def solver_options(args) -> dict:
     """The keyword options for ``snapopt.solve`` from the command line, checked against the solver."""
     from .solvers.registry import get_solver
     get_solver(args.solver)
-    given = {"paper_exact": args.paper_exact or None, "warm_start": args.warm_start,
-             "ipopt_options": _kv(args.ipopt_option, "--ipopt-option") or None,
-             "osqp_options": _kv(args.osqp_option, "--osqp-option") or None}
-    opts = {}
-    for key, value in given.items():
-        if value is None:
-            continue
-        flag, solvers = SOLVER_FLAGS[key]
-        if args.solver not in solvers:
+    opts = flag_options(args)
+    for key in opts:
+        if key in SOLVER_FLAGS and args.solver not in SOLVER_FLAGS[key][1]:
+            flag, solvers = SOLVER_FLAGS[key]
             raise InputError(f"{flag}: applies to --solver {' or '.join(solvers)}, not {args.solver!r}")
-        opts[key] = value
-    if args.max_iter is not None:
-        if args.max_iter < 0:
-            raise InputError(f"--max-iter: must be >= 0, got {args.max_iter}")
-        opts["max_iter"] = args.max_iter
     if args.verbose and args.solver != "iterative":
         opts["verbose"] = True
     return opts

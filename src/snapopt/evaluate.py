@@ -11,6 +11,20 @@ from .problem import Problem
 LIMIT_TOL = 1e-9  # rad
 
 
+def criteria(p: Problem, x, z) -> dict:
+    """ZMP, F_z, -M_y, h_C,y and the two violations on the interior samples, from positions [K+1, N].
+
+    ZMP violation in m (where F_z <= 0: ``unloaded_violation``); momentum violation in the
+    band's units (|h_n| - band, h_n = h_C,y / scale).
+    """
+    zmp, Fz, mMy = physics.zmp_trajectory(x, z, p.w, p.dt)
+    h = physics.momentum_trajectory(x, z, p.w, p.dt)
+    zv = np.maximum(np.maximum(p.zmp_lower[1:-1] - zmp, zmp - p.zmp_upper[1:-1]), 0.0)
+    zv = np.where(Fz > 0, zv, unloaded_violation(p, Fz, mMy))
+    hv = np.maximum(np.abs(h / p.scale) - p.band_n, 0.0)
+    return {"zmp": zmp, "Fz": Fz, "minus_My": mMy, "h": h, "zmp_violation": zv, "momentum_violation": hv}
+
+
 def evaluate(problem: Problem, q: np.ndarray) -> dict:
     """Recompute positions, ZMP, h_n and every metric of trajectory ``q`` [K+1, n].
 
@@ -23,18 +37,12 @@ def evaluate(problem: Problem, q: np.ndarray) -> dict:
     x, z = physics.mass_positions(p.kin, q)
     ax, az = physics.ankle_position(p.kin, q)
     ankle = np.hstack([ax, az])
-    zmp = np.full(K + 1, np.nan)
-    fz = np.full(K + 1, np.nan)
-    zmp[1:-1], fz[1:-1], minus_my = physics.zmp_trajectory(x, z, p.w, p.dt)
-    h = np.full(K + 1, np.nan)
-    h[1:-1] = physics.momentum_trajectory(x, z, p.w, p.dt)
+    c = criteria(p, x, z)
+    zmp, fz, h = (np.concatenate([[np.nan], c[k], [np.nan]]) for k in ("zmp", "Fz", "h"))
     hn = h / p.scale
     xc, zc = physics.center_of_mass(x, z, p.w)
     inner = slice(1, K)
-    zmp_v = np.maximum.reduce([p.zmp_lower[inner] - zmp[inner], zmp[inner] - p.zmp_upper[inner],
-                               np.zeros(K - 1)])
-    zmp_v = np.where(fz[inner] > 0, zmp_v, unloaded_violation(p, fz[inner], minus_my))
-    mom_v = np.maximum(np.abs(hn[inner]) - p.band_n, 0.0)
+    zmp_v, mom_v = c["zmp_violation"], c["momentum_violation"]
     ankle_err = np.linalg.norm(ankle - p.ankle_ref, axis=1)
     lim_v = np.maximum.reduce([p.limits[:, 0] - q, q - p.limits[:, 1], np.zeros_like(q)])
     acc = (q[2:] - 2 * q[1:-1] + q[:-2]) / p.dt**2

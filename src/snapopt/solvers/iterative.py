@@ -34,7 +34,7 @@ from scipy.linalg import solve_banded
 
 from .. import physics
 from ..errors import InputError
-from ..evaluate import unloaded_violation
+from ..evaluate import criteria
 from ..problem import Problem
 from ..solution import Solution
 
@@ -45,12 +45,8 @@ EXPLODE = 50.0  # a step over EXPLODE * max_step_rad means the linear systems bl
 
 
 def _violations(p: Problem, x, z):
-    zmp, Fz, mMy = physics.zmp_trajectory(x, z, p.w, p.dt)
-    h = physics.momentum_trajectory(x, z, p.w, p.dt)
-    zv = np.maximum(np.maximum(p.zmp_lower[1:-1] - zmp, zmp - p.zmp_upper[1:-1]), 0.0)
-    zv = np.where(Fz > 0, zv, unloaded_violation(p, Fz, mMy))
-    hv = np.maximum(np.abs(h / p.scale) - p.band_n, 0.0)
-    return zv, hv, Fz, mMy, h
+    c = criteria(p, x, z)
+    return c["zmp_violation"], c["momentum_violation"], c["Fz"], c["minus_My"], c["h"]
 
 
 def _projection(target_lo, target_hi, value, w, alpha):
