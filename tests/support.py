@@ -1,7 +1,13 @@
 """Helpers shared by the tests: the CLI in a subprocess, a TOML writer, the recomputation check."""
 import json
+import os
+import queue
+import re
+import signal
 import subprocess
 import sys
+import threading
+import time
 
 import numpy as np
 
@@ -56,3 +62,46 @@ def check_recomputation(d: dict) -> None:
     hn = h / d["momentum"]["scale"]
     np.testing.assert_allclose(hn, np.array(d["momentum"]["normalized"][1:-1], float), atol=1e-12)
     assert np.all(np.abs(hn) <= d["momentum"]["band"] + 1e-4)
+
+
+SOLVER_LINE = re.compile(r"^\s*\d+r?\s+-?\d\.\d+e[-+]\d+")   # an Ipopt or OSQP iteration line
+
+
+def interrupt_cli(*args, ready=SOLVER_LINE, timeout=12.0):
+    """Run ``python -m snapopt *args``; send SIGINT as soon as a line of stdout matches
+    ``ready`` (the solver is iterating). Returns (returncode, stdout, stderr, signalled)."""
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "snapopt", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)
+    lines: queue.Queue = queue.Queue()
+    out: list = []
+
+    def read():
+        for line in proc.stdout:
+            out.append(line)
+            lines.put(line)
+        lines.put(None)
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    signalled = False
+    try:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                line = lines.get(timeout=max(deadline - time.monotonic(), 0.01))
+            except queue.Empty:
+                break
+            if line is None:
+                break
+            if ready.search(line):
+                proc.send_signal(signal.SIGINT)
+                signalled = True
+                break
+        proc.wait(timeout=timeout)
+        err = proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    reader.join(timeout=5)
+    return proc.returncode, "".join(out), err, signalled

@@ -12,19 +12,9 @@ from snapopt.cli import main
 from snapopt.solvers import registry
 
 
-def _loadable():
-    """The default solvers that import on this checkout (nlp and qp may be in progress)."""
-    out = []
-    for s in bench.DEFAULT_SOLVERS:
-        try:
-            registry.get_solver(s)
-        except ImportError:
-            continue
-        out.append(s)
-    return out
-
-
-SOLVERS = _loadable()
+# The real default list: a backend that does not import must fail these tests, not vanish
+# from them (the bench itself would turn it into failed rows and exit 0).
+SOLVERS = list(bench.DEFAULT_SOLVERS)
 
 
 def _no_nan(text):
@@ -48,6 +38,12 @@ def test_default_solvers_are_all_three():
     p = argparse.ArgumentParser()
     bench.add_arguments(p)
     assert p.parse_args([]).solvers == "iterative,nlp,qp"
+    assert SOLVERS == ["iterative", "nlp", "qp"]
+
+
+@pytest.mark.parametrize("name", bench.DEFAULT_SOLVERS)
+def test_every_default_backend_imports(name):
+    assert callable(registry.get_solver(name))   # an ImportError fails here
 
 
 def test_quick_exits_0_and_writes_everything(quick, capsys):
@@ -79,6 +75,9 @@ def test_head_to_head_one_row_per_solver(quick):
         if r["solve_median_s"] is not None:
             assert r["build_s"] is not None and r["build_s"] >= 0
             assert r["solve_min_s"] <= r["solve_median_s"] <= r["solve_max_s"]
+    # every backend solved walk: a backend that crashed or failed to import would be a
+    # "failed" row here
+    assert all(r["feasible"] is True and r["status"] == "converged" for r in summ), summ
     it = next(r for r in summ if r["solver"] == "iterative")
     assert it["feasible"] and it["status"] == "converged"
     assert it["max_zmp_violation_m"] <= 1e-4 and it["rms_deviation_deg"] > 0
@@ -119,8 +118,7 @@ def test_family_counts_add_up(quick):
         assert r["successes"] == sum(x["feasible"] == "true" for x in mine)
         assert sum(r["statuses"].values()) == 3
         assert r["success_rate"] == pytest.approx(r["successes"] / 3)
-        if "nlp" not in SOLVERS:
-            assert r["objective_vs_nlp_n"] is None
+        assert r["objective_vs_nlp_n"] is not None   # nlp is among the solvers
 
 
 def test_family_is_seeded_and_clipped():

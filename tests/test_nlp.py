@@ -2,19 +2,22 @@
 import copy
 import json
 import math
+import signal
+import time
 
 import casadi as ca
 import numpy as np
 import pytest
 
 import snapopt
-from support import check_recomputation, run_cli, write_model_toml
+from support import check_recomputation, interrupt_cli, run_cli, write_model_toml
 from snapopt.errors import InputError
 from snapopt.formulation import Formulation
 from snapopt.model import load_model, model_from_dict
 from snapopt.motion import motion_from_dict
 from snapopt.problem import ANKLE_TOL, MOMENTUM_TOL, ZMP_TOL
 from snapopt.solvers import nlp
+from snapopt.solvers.cache import ShapeCache
 
 G = 9.81
 
@@ -58,12 +61,14 @@ def assert_feasible(p, sol):
     m = sol.metrics
     inner = slice(1, p.K)
     assert sol.feasible
-    assert np.all(sol.zmp[inner] >= p.zmp_lower[inner] - ZMP_TOL)
-    assert np.all(sol.zmp[inner] <= p.zmp_upper[inner] + ZMP_TOL)
-    assert np.max(np.abs(sol.hn[inner])) <= p.band_n + MOMENTUM_TOL
+    # the Problem's own tolerances (at most the module defaults)
+    assert p.zmp_tol <= ZMP_TOL and p.momentum_tol <= MOMENTUM_TOL and p.ankle_tol <= ANKLE_TOL
+    assert np.all(sol.zmp[inner] >= p.zmp_lower[inner] - p.zmp_tol)
+    assert np.all(sol.zmp[inner] <= p.zmp_upper[inner] + p.zmp_tol)
+    assert np.max(np.abs(sol.hn[inner])) <= p.band_n + p.momentum_tol
     ankle = sol.evaluation["ankle"]
-    assert np.max(np.linalg.norm(ankle - p.ankle_ref, axis=1)) <= ANKLE_TOL
-    assert m["max_swing_ankle_error_m"] <= ANKLE_TOL
+    assert np.max(np.linalg.norm(ankle - p.ankle_ref, axis=1)) <= p.ankle_tol
+    assert m["max_swing_ankle_error_m"] <= p.ankle_tol
     assert np.all(sol.q >= p.limits[:, 0]) and np.all(sol.q <= p.limits[:, 1])
     np.testing.assert_array_equal(sol.q[[0, -1]], p.q_ref[[0, -1]])   # end postures fixed
 
@@ -77,7 +82,47 @@ def test_walk_is_feasible_and_beats_iterative(walk_problem, walk_nlp, walk_itera
     assert sol.metrics["objective"] == pytest.approx(p.objective(sol.q))
     assert sol.info["objective_ipopt"] == pytest.approx(sol.metrics["objective"], rel=1e-9)
     assert sol.metrics["objective"] <= walk_iterative.metrics["objective"]
-    assert sol.metrics["objective"] < 0.01   # measured 0.0032 (iterative: 0.43)
+    assert sol.metrics["objective"] < 0.01   # measured 0.0032 (iterative: about 0.057)
+
+
+def test_history_is_ipopt_per_iteration_record(walk_problem, walk_nlp):
+    sol, h = walk_nlp, walk_nlp.history
+    # row 0 is the starting point, then one row per Ipopt iteration
+    assert len(h) == sol.iterations + 1
+    assert [r["iteration"] for r in h] == list(range(len(h)))
+    for r in h:
+        for key in ("objective", "max_constraint_violation", "ipopt_inf_pr", "ipopt_inf_du", "ipopt_mu"):
+            assert isinstance(r[key], float) and math.isfinite(r[key]), key
+        assert "max_zmp_violation_m" not in r     # not computed per iterate: not reported
+    # the violation is that of the NLP's constraints (Ipopt's printed inf_pr), in the
+    # formulation's units: the reference's at row 0, within constr_viol_tol at the end
+    F = Formulation(walk_problem)
+    x0 = np.clip(F.x_of(walk_problem.q_ref), F.lbx, F.ubx)
+    g0 = np.array(ca.Function("g", [F.x, F.p], [F.g])(x0, F.params(walk_problem))).ravel()
+    assert h[0]["max_constraint_violation"] == pytest.approx(max(np.max(F.lbg - g0), np.max(g0 - F.ubg)))
+    assert h[0]["max_constraint_violation"] > 0.1
+    assert h[-1]["max_constraint_violation"] <= 1e-6
+    assert h[0]["objective"] == pytest.approx(walk_problem.objective(F.q_of(x0, walk_problem)), rel=1e-9)
+    assert h[-1]["objective"] == pytest.approx(sol.metrics["objective"], rel=1e-9)
+    json.dumps(sol.to_json_dict()["history"], allow_nan=False)
+
+
+def test_history_of_a_warm_start_and_of_max_iter(walk_problem, walk_nlp):
+    again = snapopt.solve(walk_problem, solver="nlp", warm_start=walk_nlp)
+    assert len(again.history) == again.iterations + 1
+    assert again.history[-1]["max_constraint_violation"] <= 1e-6
+    short = snapopt.solve(walk_problem, solver="nlp", max_iter=1)
+    assert short.status == "max_iterations" and len(short.history) == 2
+
+
+def test_solved_to_acceptable_level_is_failed():
+    """Ipopt's acceptable level is looser than tol on optimality: not "converged"."""
+    p = snapopt.Problem("paper", "walk", sample_time=0.02)
+    sol = snapopt.solve(p, solver="nlp", ipopt_options={"tol": 1e-14, "acceptable_iter": 2})
+    assert sol.info["return_status"] == "Solved_To_Acceptable_Level"
+    assert sol.status == "failed"
+    assert "Solved_To_Acceptable_Level" in sol.message
+    assert sol.feasible   # the evaluator's verdict is separate
 
 
 def test_ipopt_record_in_solution(walk_nlp):
@@ -90,6 +135,28 @@ def test_ipopt_record_in_solution(walk_nlp):
     json.dumps(sol.options)
     json.dumps(sol.to_json_dict(), allow_nan=False)
     assert sol.warm["lam_g"].shape == (5 * (sol.problem.K - 1),)
+
+
+def test_shape_cache_is_least_recently_used():
+    class P:
+        def __init__(self, key):
+            self.shape_key = key
+    built = []
+
+    def build(p):
+        built.append(p.shape_key)
+        return f"built {p.shape_key}"
+    c = ShapeCache(2)
+    assert c.get(P("a"), build)[:2] == ("built a", True)
+    assert c.get(P("b"), build)[1] is True
+    v, fresh, secs = c.get(P("a"), build)                  # a is now the most recent
+    assert (v, fresh, secs) == ("built a", False, 0.0)
+    c.get(P("c"), build)                                   # evicts b, not a
+    assert "a" in c and "b" not in c and "c" in c and len(c) == 2
+    assert c.pop("a") == "built a" and c.pop("a") is None
+    c.clear()
+    assert len(c) == 0 and built == ["a", "b", "c"]
+    assert nlp._CACHE.size == nlp._CACHE_SIZE
 
 
 def test_same_shape_reuses_the_built_solver(walk_problem, walk_nlp):
@@ -280,3 +347,74 @@ def test_cli_infeasible_exits_3_and_bad_option_exits_2(tmp_path):
     assert "mu_strategy" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "bad" / "solution.json").exists()
     assert math.isfinite(d["solve_time_s"])
+
+
+# ---------------------------------------------------------------- Ctrl-C
+
+def tight_tiny_foot_model():
+    """A 1 mm foot and every joint limited to the range its walk snapshots span: infeasible,
+    and Ipopt works at it for a long time (at K = 400, many seconds)."""
+    d = foot_model(0.0005, 0.0005)
+    d["name"] = "paper_tiny_foot_tight"
+    snaps = snapopt.load_motion("walk").snapshots
+    for link in d["links"]:
+        if "joint" in link:
+            vals = [math.degrees(s.angles[link["joint"]]) for s in snaps]
+            link["limits"] = [min(vals), max(vals)]
+    return d
+
+
+def test_ctrl_c_during_ipopt_exits_130_and_writes_nothing(tmp_path):
+    model = write_model_toml(tight_tiny_foot_model(), tmp_path / "tight.toml")
+    out = tmp_path / "out"
+    t0 = time.monotonic()
+    # -v: Ipopt's log on stdout says when it is iterating (the signal must land inside Ipopt)
+    rc, stdout, stderr, signalled = interrupt_cli(
+        "solve", "--solver", "nlp", "--model", str(model), "--motion", "walk", "--sample-time", "0.0025",
+        "--max-iter", "100000", "--out", str(out), "--no-plots", "-v")
+    assert signalled, stdout[-2000:] + stderr
+    assert rc == 130, stdout[-2000:] + stderr
+    assert len(stderr.strip().splitlines()) == 1 and "interrupted" in stderr, stderr
+    assert not (out / "solution.json").exists()
+    assert "nlp:" not in stdout          # no summary line: no Solution was made
+    assert time.monotonic() - t0 < 15
+
+
+def test_sigint_watch_chains_to_the_previous_handler():
+    before = signal.getsignal(signal.SIGINT)
+    # Python's default handler: the KeyboardInterrupt goes on, and is kept
+    with nlp._sigint_watch() as st:
+        assert signal.getsignal(signal.SIGINT) is not before
+        with pytest.raises(KeyboardInterrupt):
+            signal.raise_signal(signal.SIGINT)
+    assert isinstance(st["raised"], KeyboardInterrupt)
+    assert signal.getsignal(signal.SIGINT) is before
+    # a handler of the program's own that does not raise: called, nothing kept
+    calls = []
+    signal.signal(signal.SIGINT, lambda s, f: calls.append(s))
+    try:
+        with nlp._sigint_watch() as st:
+            signal.raise_signal(signal.SIGINT)
+        assert calls == [signal.SIGINT] and st["raised"] is None
+    finally:
+        signal.signal(signal.SIGINT, before)
+    # SIGINT ignored: left alone
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with nlp._sigint_watch() as st:
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+            signal.raise_signal(signal.SIGINT)
+        assert st["raised"] is None
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
+def test_no_sigint_no_interrupt_and_stderr_kept(walk_problem, capfd):
+    """Without a SIGINT the watch changes nothing: the solve returns its Solution and the
+    handler in place before is in place after."""
+    before = signal.getsignal(signal.SIGINT)
+    sol = snapopt.solve(walk_problem, solver="nlp", max_iter=2)
+    assert sol.status == "max_iterations"
+    assert signal.getsignal(signal.SIGINT) is before
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""

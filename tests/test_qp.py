@@ -2,13 +2,15 @@
 import copy
 import json
 import math
+import time
+from types import SimpleNamespace
 
 import numpy as np
 import osqp
 import pytest
 
 import snapopt
-from support import check_recomputation, run_cli, write_model_toml
+from support import check_recomputation, interrupt_cli, run_cli, write_model_toml
 from snapopt.errors import InputError
 from snapopt.model import load_model, model_from_dict
 from snapopt.problem import ANKLE_TOL, MOMENTUM_TOL, ZMP_TOL
@@ -66,11 +68,13 @@ def kid():
 
 
 def assert_feasible(sol):
-    m = sol.metrics
+    m, p = sol.metrics, sol.problem
     assert sol.feasible is True
-    assert m["max_zmp_violation_m"] <= ZMP_TOL
-    assert m["max_momentum_violation"] <= MOMENTUM_TOL
-    assert m["max_swing_ankle_error_m"] <= ANKLE_TOL + 1e-9
+    # the Problem's own tolerances (at most the module defaults)
+    assert p.zmp_tol <= ZMP_TOL and p.momentum_tol <= MOMENTUM_TOL and p.ankle_tol <= ANKLE_TOL
+    assert m["max_zmp_violation_m"] <= p.zmp_tol
+    assert m["max_momentum_violation"] <= p.momentum_tol
+    assert m["max_swing_ankle_error_m"] <= p.ankle_tol + 1e-9
     assert m["max_limit_violation_deg"] == 0.0
 
 
@@ -119,7 +123,7 @@ def test_history_and_info_record_the_qps(walk_qp):
             assert isinstance(r[key], (int, float)) and not isinstance(r[key], bool), key
         assert isinstance(r["accepted"], bool) and isinstance(r["qp_status"], str)
     assert h[0]["max_zmp_violation_m"] == pytest.approx(walk_qp.initial["metrics"]["max_zmp_violation_m"])
-    assert h[-1]["max_zmp_violation_m"] <= ZMP_TOL
+    assert h[-1]["max_zmp_violation_m"] <= walk_qp.problem.zmp_tol
     info = walk_qp.info
     assert info["qp_count"] == sum(r["qp_solves"] for r in h) >= 2
     assert info["osqp_iterations_total"] == sum(r["osqp_iterations"] for r in h) > 0
@@ -245,6 +249,54 @@ def test_osqp_options_are_used_and_recorded(walk):
     assert sol.feasible
 
 
+def test_max_iter_with_an_unusable_last_qp_is_max_iterations():
+    """Stopping because max_iter is reached is max_iterations even if the last QP was
+    unusable; only FAILED_QP_LIMIT unusable QPs in a row are "failed"."""
+    p = snapopt.Problem("paper", "walk", sample_time=0.05)
+    never = {"time_limit": 1e-9}          # every QP stops at OSQP's time limit: unusable
+    for max_iter in (0, 2):
+        sol = snapopt.solve(p, solver="qp", max_iter=max_iter, osqp_options=never)
+        assert [r["qp_status"] for r in sol.history] == ["run time limit reached"] * (max_iter + 1)
+        assert sol.status == "max_iterations" and sol.iterations == max_iter
+        assert "unusable" in sol.message and not sol.feasible
+        np.testing.assert_array_equal(sol.q, p.q_ref)
+    sol = snapopt.solve(p, solver="qp", max_iter=10, osqp_options=never)
+    assert sol.status == "failed" and len(sol.history) == qp.FAILED_QP_LIMIT
+    # the limit reached together with the unusable-QP limit: failed
+    sol = snapopt.solve(p, solver="qp", max_iter=qp.FAILED_QP_LIMIT - 1, osqp_options=never)
+    assert sol.status == "failed"
+
+
+def test_warm_start_from_the_last_primal_moved_to_the_new_iterate(walk, monkeypatch):
+    calls = []
+    orig_ws, orig_solve = osqp.OSQP.warm_start, osqp.OSQP.solve
+    results = []
+
+    def warm_start(self, *a, **k):
+        calls.append((np.array(k["x"]), np.array(k["y"])))
+        return orig_ws(self, *a, **k)
+
+    def solve(self, *a, **k):
+        res = orig_solve(self, *a, **k)
+        results.append((np.array(res.x), np.array(res.y)))
+        return res
+    monkeypatch.setattr(osqp.OSQP, "warm_start", warm_start)
+    monkeypatch.setattr(osqp.OSQP, "solve", solve)
+    sol = snapopt.solve(walk, solver="qp")
+    assert sol.history[0]["accepted"] and sol.info["qp_count"] == 2
+    nx, ng = sol.info["n_variables"], sol.info["n_constraints"]
+    assert len(calls) == 1                       # the first QP starts from OSQP's zero
+    x, y = calls[0]
+    x_prev, y_prev = results[0]
+    assert x.shape == (nx + ng,) and y.shape == (2 * ng + nx,)
+    np.testing.assert_array_equal(y, y_prev)     # the last dual
+    np.testing.assert_array_equal(x[nx:], x_prev[nx:])   # the last slacks
+    # the last step, seen from the iterate it led to: what is left of it (nothing, unclipped)
+    step = (sol.q - walk.q_ref)[1:-1].ravel()
+    np.testing.assert_allclose(x[:nx], x_prev[:nx] - step, atol=1e-12)
+    assert np.max(np.abs(x[:nx])) <= 1e-9 < np.max(np.abs(x_prev[:nx]))
+
+
 def test_max_iter_zero_reports_the_reference(walk):
     sol = snapopt.solve(walk, solver="qp", max_iter=0)
     assert sol.status == "max_iterations" and sol.iterations == 0
@@ -280,3 +332,39 @@ def test_cli_infeasible_exits_3_and_bad_setting_exits_2(tmp_path):
     err = r.stderr.strip().splitlines()
     assert len(err) == 1 and "polish" in err[0]
     assert not (tmp_path / "bad" / "solution.json").exists()
+
+
+# ---- Ctrl-C ----
+
+def test_interrupted_osqp_raises_keyboard_interrupt(walk, monkeypatch):
+    """OSQP's own SIGINT handler takes a Ctrl-C during a QP and returns "interrupted": the
+    SQP must stop with KeyboardInterrupt, not go on with an unusable QP."""
+    orig = osqp.OSQP.solve
+    n = []
+
+    def solve(self, *a, **k):
+        res = orig(self, *a, **k)
+        n.append(1)
+        return SimpleNamespace(x=res.x, y=res.y, info=SimpleNamespace(
+            status="interrupted", iter=res.info.iter, status_polish=res.info.status_polish))
+    monkeypatch.setattr(osqp.OSQP, "solve", solve)
+    with pytest.raises(KeyboardInterrupt):
+        snapopt.solve(walk, solver="qp")
+    assert len(n) == 1
+
+
+def test_ctrl_c_during_osqp_exits_130_and_writes_nothing(tmp_path):
+    model = write_model_toml(tiny_foot_model(tight_limits=True), tmp_path / "tiny_tight.toml")
+    out = tmp_path / "out"
+    t0 = time.monotonic()
+    # a first QP that takes minutes; OSQP's verbose log (stdout) says when it is iterating
+    rc, stdout, stderr, signalled = interrupt_cli(
+        "solve", "--solver", "qp", "--model", str(model), "--motion", "walk", "--out", str(out), "--no-plots",
+        "--osqp-option", "max_iter=100000000", "--osqp-option", "eps_abs=1e-12",
+        "--osqp-option", "eps_rel=1e-12", "--osqp-option", "verbose=true")
+    assert signalled, stdout[-2000:] + stderr
+    assert rc == 130, stdout[-2000:] + stderr
+    assert len(stderr.strip().splitlines()) == 1 and "interrupted" in stderr, stderr
+    assert not (out / "solution.json").exists()
+    assert "qp:" not in stdout           # no summary line: no Solution was made
+    assert time.monotonic() - t0 < 15

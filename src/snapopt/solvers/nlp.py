@@ -15,16 +15,25 @@ Build once, solve many:
   is what made the plain ``nlpsol`` build take ~1.5 s.
 - The reference, ZMP bounds, band, swing-ankle path and dt enter through ``p``; the bounds
   ``lbx/ubx/lbg/ubg`` are passed per solve. The derivatives are cached by
-  ``Problem.shape_key`` (model, K, weights, smoothness): a new motion of the same shape
-  reuses them. ``BUILD_COUNT`` counts the builds.
+  ``Problem.shape_key`` (model, K, weights, smoothness; ``cache.ShapeCache``, least recently
+  used out): a new motion of the same shape reuses them. ``BUILD_COUNT`` counts the builds.
 - Ipopt instances are cheap once the derivatives exist (~10 ms); one is kept per shape and
   per option set (the warm-start options are Ipopt options, fixed at creation).
+
+Ctrl-C: a SIGINT during Ipopt reaches Python only through CasADi's interrupt check, which
+stops Ipopt (``NonIpopt_Exception_Thrown`` or ``User_Requested_Stop``) and swallows the
+``KeyboardInterrupt``. ``_sigint_watch`` installs a handler for the duration of the solve
+that chains to the previous one and remembers what it raised; the solve re-raises that
+(see docs/backend-nlp.md).
 """
 from __future__ import annotations
 
 import contextlib
 import io
 import math
+import signal
+import sys
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -36,12 +45,13 @@ from ..errors import InputError
 from ..formulation import NG_PER, Formulation
 from ..problem import Problem
 from ..solution import Solution
+from .cache import ShapeCache
 
 BUILD_COUNT = 0          # derivative builds in this process (one per new problem shape)
 SOLVER_COUNT = 0         # Ipopt instances created in this process
 MAP_THREADS = 1          # >1: evaluate the mapped stage derivatives on that many threads
-_CACHE: dict = {}        # shape_key -> _Built
 _CACHE_SIZE = 8
+_CACHE = ShapeCache(_CACHE_SIZE)   # shape_key -> _Built
 
 OPTIONS = ("max_iter", "warm_start", "ipopt_options", "verbose")
 DEFAULT_MAX_ITER = 200
@@ -79,10 +89,10 @@ IPOPT_WARM = {
 }
 
 # Ipopt return status -> Solution.status; anything else is "failed" (Ipopt's word is kept
-# in info["return_status"] and in the message).
+# in info["return_status"] and in the message). Solved_To_Acceptable_Level is "failed" too:
+# Ipopt's acceptable tolerances are looser than tol on optimality (docs/backend-nlp.md).
 STATUS = {
     "Solve_Succeeded": "converged",
-    "Solved_To_Acceptable_Level": "converged",
     "Infeasible_Problem_Detected": "infeasible",
     "Maximum_Iterations_Exceeded": "max_iterations",
 }
@@ -96,6 +106,7 @@ class _Built:
     fns: dict
     build_time_s: float
     solvers: dict = field(default_factory=dict)
+    recorder: "_IterateRecorder | None" = None
 
 
 def build_count() -> int:
@@ -106,6 +117,54 @@ def build_count() -> int:
 def clear_cache() -> None:
     """Forget every built solver (the next solve of any shape builds again)."""
     _CACHE.clear()
+
+
+_G_IN = ca.nlpsol_out().index("g")   # the iteration callback's inputs are nlpsol's outputs
+
+
+class _IterateRecorder(ca.Callback):
+    """Ipopt's iteration callback: the largest violation of ``lbg <= g <= ubg`` at each iterate.
+
+    Ipopt's intermediate callback (what CasADi records in ``stats()["iterations"]``) reports
+    the primal infeasibility of its internal problem, slacks included (``d(x) - s``), which
+    can stay above ``constr_viol_tol`` at a solution whose constraints hold. This records the
+    violation of the NLP itself, the quantity Ipopt prints in its ``inf_pr`` column: one
+    entry per callback, as CasADi's record has.
+    """
+
+    def __init__(self, lbg, ubg):
+        ca.Callback.__init__(self)
+        self.lbg, self.ubg = np.asarray(lbg, float), np.asarray(ubg, float)
+        self._g = ca.Sparsity.dense(self.lbg.size)
+        self.rows: list = []
+        self.construct("snapopt_nlp_iterates", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        # only g is passed (x, f and the multipliers are empty: converting them costs time)
+        return self._g if ca.nlpsol_out(i) == "g" else ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        try:
+            g = np.asarray(arg[_G_IN], float).ravel()
+            v = float(max(np.max(self.lbg - g, initial=0.0), np.max(g - self.ubg, initial=0.0)))
+            self.rows.append(v if math.isfinite(v) else None)
+        except Exception:        # noqa: BLE001 - a record must never stop the solve
+            self.rows.append(None)
+        except BaseException:    # a Ctrl-C handled in here (_sigint_watch keeps it): stop Ipopt
+            return [1]           # (User_Requested_Stop)
+        return [0]
 
 
 # ---------------------------------------------------------------- build
@@ -181,15 +240,8 @@ def _build(problem: Problem) -> _Built:
 
 
 def _get_built(problem: Problem) -> tuple[_Built, bool]:
-    key = problem.shape_key
-    b = _CACHE.get(key)
-    if b is not None:
-        return b, False
-    b = _build(problem)
-    if len(_CACHE) >= _CACHE_SIZE:
-        _CACHE.pop(next(iter(_CACHE)))
-    _CACHE[key] = b
-    return b, True
+    b, built, _ = _CACHE.get(problem, _build)
+    return b, built
 
 
 # ---------------------------------------------------------------- Ipopt options
@@ -222,11 +274,16 @@ def _normalise_options(ipopt_options) -> dict:
     return out
 
 
-def _nlpsol(b: _Built, ipopt: dict, verbose: bool):
+def _nlpsol(b: _Built, ipopt: dict, verbose: bool, record: bool = False):
     opts = {f"ipopt.{k}": v for k, v in ipopt.items()}
     opts.update({"print_time": bool(verbose), "record_time": True, "hess_lag": b.fns["hess_lag"],
                  "jac_g": b.fns["jac_g"], "grad_f": b.fns["grad_f"], "no_nlp_grad": True,
                  "calc_lam_p": False})
+    if record:
+        if b.recorder is None:
+            F = b.form
+            b.recorder = _IterateRecorder(F.lbg, F.ubg)
+        opts["iteration_callback"] = b.recorder
     return ca.nlpsol("snapopt_nlp", "ipopt", b.fns["nlp"], opts)
 
 
@@ -237,7 +294,7 @@ def _create_solver(b: _Built, ipopt: dict, user: dict, verbose: bool):
     try:
         # Ipopt explains a bad value on stdout even at print_level 0: keep it for the message.
         with contextlib.redirect_stdout(said):
-            S = _nlpsol(b, ipopt, verbose)
+            S = _nlpsol(b, ipopt, verbose, record=True)
     except RuntimeError as e:
         raise _option_error(b, str(e), said.getvalue(), ipopt, user, verbose) from None
     SOLVER_COUNT += 1
@@ -268,6 +325,83 @@ def _option_ok(b: _Built, k, v) -> bool:
         return True
     except RuntimeError:
         return False
+
+
+# ---------------------------------------------------------------- Ctrl-C
+
+@contextlib.contextmanager
+def _sigint_watch():
+    """Around an Ipopt solve: notice a Ctrl-C that CasADi turns into an Ipopt status.
+
+    CasADi checks for signals in its callbacks (``PyErr_CheckSignals``); when the Python
+    SIGINT handler raises there, CasADi stops Ipopt (``NonIpopt_Exception_Thrown`` or
+    ``User_Requested_Stop``), clears the exception and returns normally. This installs, for
+    the duration of the block, a handler that calls the previous one and keeps whatever it
+    raised in ``state["raised"]`` (then raises it on, so that CasADi still stops Ipopt). The
+    caller re-raises it after the solve: the solve raises exactly when a SIGINT arrived and
+    the program's own handler turned it into an exception (KeyboardInterrupt for Python's
+    default handler). A previous handler that is not a Python callable (SIG_IGN, SIG_DFL, a
+    C handler) is left in place, and so is everything outside the main thread, where Python
+    cannot set handlers.
+    """
+    state = {"raised": None}
+    prev = None
+    if threading.current_thread() is threading.main_thread():
+        try:
+            prev = signal.getsignal(signal.SIGINT)
+        except (ValueError, AttributeError):   # pragma: no cover - no SIGINT on this platform
+            prev = None
+    if not callable(prev):
+        yield state
+        return
+
+    def handler(signum, frame):
+        try:
+            prev(signum, frame)
+        except BaseException as e:   # KeyboardInterrupt, or whatever the program's handler raises
+            state["raised"] = e
+            raise
+
+    signal.signal(signal.SIGINT, handler)
+    try:
+        yield state
+    finally:
+        signal.signal(signal.SIGINT, prev)
+
+
+def _replay_stderr(text: str, interrupted: bool) -> None:
+    """What CasADi wrote to sys.stderr during the solve, minus its notes about the interrupt."""
+    if interrupted:
+        text = "".join(ln for ln in text.splitlines(keepends=True) if "KeyboardInterrupt" not in ln)
+    if text:
+        sys.stderr.write(text)
+
+
+def _history(stats: dict, violations: list) -> list:
+    """One row per call of Ipopt's intermediate callback, from Ipopt's own record (CasADi's
+    ``stats()["iterations"]``) and the recorder's violations (one entry per call each).
+
+    Row 0 is the starting point, then one row per iteration; Ipopt calls back twice for the
+    iterate where a restoration phase ends, so after one the rows run one ahead of Ipopt's
+    iteration count (docs/backend-nlp.md)."""
+    its = stats.get("iterations") or {}
+    obj = list(its.get("obj", []))
+
+    def num(v):
+        v = float(v)
+        return v if math.isfinite(v) else None
+
+    rows = []
+    for i, f in enumerate(obj):
+        row = {"iteration": i, "objective": num(f),
+               "max_constraint_violation": violations[i] if i < len(violations) else None}
+        for key, name in (("inf_pr", "ipopt_inf_pr"), ("inf_du", "ipopt_inf_du"), ("mu", "ipopt_mu"),
+                          ("alpha_pr", "alpha_pr"), ("alpha_du", "alpha_du")):
+            vals = its.get(key)
+            if vals is not None and i < len(vals):
+                row[name] = num(vals[i])
+        rows.append(row)
+    return rows
 
 
 # ---------------------------------------------------------------- solve
@@ -344,9 +478,19 @@ def solve(problem: Problem, max_iter=None, warm_start="reference", ipopt_options
     args = dict(x0=x0, p=F.params(p), lbx=F.lbx, ubx=F.ubx, lbg=F.lbg, ubg=F.ubg)
     if lam_g0 is not None:
         args.update(lam_x0=lam_x0, lam_g0=lam_g0)
+    b.recorder.rows = []
+    said = io.StringIO()
     t0 = time.perf_counter()
-    r = S(**args)
+    with _sigint_watch() as sigint:
+        try:
+            # CasADi's warnings land on sys.stderr: hold them, to drop the interrupt's own
+            with contextlib.redirect_stderr(said):
+                r = S(**args)
+        finally:
+            _replay_stderr(said.getvalue(), sigint["raised"] is not None)
     wall = time.perf_counter() - t0
+    if sigint["raised"] is not None:
+        raise sigint["raised"]       # Ctrl-C: no Solution (the CLI exits 130, writes nothing)
     stats = S.stats()
     rs = str(stats.get("return_status", "unknown"))
     if rs == "Invalid_Option":
@@ -366,11 +510,13 @@ def solve(problem: Problem, max_iter=None, warm_start="reference", ipopt_options
     if rs == "Solve_Succeeded":
         message = ""
     elif rs == "Solved_To_Acceptable_Level":
-        message = "Ipopt: Solved_To_Acceptable_Level (converged to its acceptable tolerances)"
+        message = ("Ipopt: Solved_To_Acceptable_Level (stopped at its acceptable tolerances, looser than "
+                   "tol on optimality: not counted as converged; feasibility is the evaluator's verdict)")
     else:
         message = f"Ipopt: {rs}"
     sol = Solution(problem=p, solver="nlp", q=q, status=status, iterations=iters,
                    solve_time_s=solve_time, build_time_s=build_time, info=info, message=message,
+                   history=_history(stats, list(b.recorder.rows)),
                    options={"max_iter": ipopt["max_iter"], "warm_start": start,
                             "ipopt_options": dict(ipopt)})
     lam_x = np.asarray(r["lam_x"], float).ravel()

@@ -24,12 +24,16 @@ Each iteration at the interior trajectory x (n angles per sample, stacked):
 - stop when the violations are within the evaluator's tolerances and the step is small.
 
 OSQP is set up once per solve with the sparsity pattern fixed; every later QP only calls
-``update(q=, l=, u=, Ax=)`` and warm-starts from the last good dual.
+``update(q=, l=, u=, Ax=)`` and warm-starts from the last usable QP's primal (moved to the
+current iterate) and dual.
 See docs/backend-qp.md for the rules, the statuses and the OSQP settings.
 """
 from __future__ import annotations
 
+import contextlib
+import io
 import math
+import signal
 import sys
 import threading
 import time
@@ -43,8 +47,9 @@ import scipy.sparse as sp
 from ..errors import InputError, did_you_mean
 from ..evaluate import evaluate
 from ..formulation import Formulation
-from ..problem import ANKLE_TOL, MOMENTUM_TOL, ZMP_TOL, Problem
+from ..problem import Problem
 from ..solution import Solution
+from .cache import ShapeCache
 
 # ---- SQP constants (docs/backend-qp.md) ----
 MAX_ITER = 100            # SQP iterations
@@ -86,9 +91,8 @@ _OSQP_SETTINGS = {
 _OPTIONS = ("max_iter", "osqp_options", "verbose")
 
 # ---- built once per problem shape ----
-_CACHE: dict = {}
-_CACHE_LOCK = threading.Lock()
 _CACHE_SIZE = 8
+_CACHE = ShapeCache(_CACHE_SIZE)   # shape_key -> _Built
 SETUP_COUNT = 0           # OSQP setups so far (the tests check: one per solve)
 BUILD_COUNT = 0           # CasADi builds so far (one per problem shape)
 
@@ -154,17 +158,27 @@ def _build(problem: Problem) -> _Built:
 
 
 def _get_built(problem: Problem) -> tuple[_Built, bool]:
-    key = problem.shape_key
-    with _CACHE_LOCK:
-        b = _CACHE.get(key)
-    if b is not None:
-        return b, False
-    b = _build(problem)
-    with _CACHE_LOCK:
-        while len(_CACHE) >= _CACHE_SIZE:
-            _CACHE.pop(next(iter(_CACHE)))
-        _CACHE[key] = b
-    return b, True
+    b, built, _ = _CACHE.get(problem, _build)
+    return b, built
+
+
+def _interrupted() -> None:
+    """OSQP caught a Ctrl-C (status "interrupted"): its own SIGINT handler, installed for the
+    duration of ``solve``, took the signal, so Python never saw it. Hand it on: raise
+    KeyboardInterrupt, unless the program ignores SIGINT (SIG_IGN) or has a handler of its
+    own, which then gets the signal (``signal.raise_signal``) and decides; if that returns,
+    the QP counts as unusable and the SQP goes on."""
+    try:
+        h = signal.getsignal(signal.SIGINT)
+    except (ValueError, AttributeError):   # pragma: no cover - no SIGINT on this platform
+        h = signal.default_int_handler
+    if h is signal.SIG_IGN:
+        return
+    if callable(h) and h is not signal.default_int_handler and \
+            threading.current_thread() is threading.main_thread():
+        signal.raise_signal(signal.SIGINT)
+        return
+    raise KeyboardInterrupt("OSQP interrupted")
 
 
 # ---- options ----
@@ -306,7 +320,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
     m = 2 * ng + nx
 
     def feasible(pt):
-        return pt.zmp <= ZMP_TOL and pt.mom <= MOMENTUM_TOL and pt.ankle <= ANKLE_TOL
+        return pt.zmp <= problem.zmp_tol and pt.mom <= problem.momentum_tol and pt.ankle <= problem.ankle_tol
 
     def bounds(pt, delta, g=None):
         g = pt.g if g is None else g
@@ -342,9 +356,12 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
     SETUP_COUNT += 1
     counts = {"qp": 0, "osqp": 0, "unpolished": 0, "setups": 1}
     eps = [settings["eps_abs"], settings["eps_rel"]]
-    last_y = [None]
+    # The next QP's starting point: the last usable QP's primal z = [d; s], moved to the
+    # current iterate (d minus the step taken since), and its dual; zero after an unusable QP.
+    # None: OSQP's own state (zero after setup).
+    warm = [None]
     near = [False]               # the current iterate is near feasible (QP accuracy matters)
-    zeros = np.zeros(nx + ng)
+    said = io.StringIO()
 
     def qp(l=None, u=None, **data):
         """One QP solve after updating its data: (status, iterations, d or None, y or None)."""
@@ -352,12 +369,26 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
             data.update(l=l, u=u)
         if data:
             solver.update(**data)
-        if last_y[0] is not None:
-            solver.warm_start(x=zeros, y=last_y[0])
-        res = solver.solve(raise_error=False)
+        if warm[0] is not None:
+            solver.warm_start(x=warm[0][0], y=warm[0][1])
+        if settings["verbose"]:                     # OSQP's own log, as it comes
+            res = solver.solve(raise_error=False)
+        else:
+            # OSQP prints through Python's sys.stdout even when not verbose ("Solver
+            # interrupted" on Ctrl-C): hold it, and pass on anything but that
+            said.seek(0)
+            said.truncate()
+            with contextlib.redirect_stdout(said):
+                res = solver.solve(raise_error=False)
+            text = "".join(ln for ln in said.getvalue().splitlines(keepends=True)
+                           if ln.strip() != "Solver interrupted")
+            if text:
+                sys.stdout.write(text)
         counts["qp"] += 1
         counts["osqp"] += int(res.info.iter)
         status = str(res.info.status)
+        if status == "interrupted":      # Ctrl-C inside OSQP: stop the whole solve
+            _interrupted()
         # Check the status before touching x: it is garbage unless OSQP solved the QP, or
         # stopped at its iteration limit (x is then the last, approximate, iterate; the merit
         # test judges it).  The elastic QP is feasible by construction, so "primal
@@ -370,8 +401,8 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
                 eps[0] = max(eps[0] * 0.1, EPS_FLOOR)
                 eps[1] = max(eps[1] * 0.1, EPS_FLOOR)
                 solver.update_settings(eps_abs=eps[0], eps_rel=eps[1])
-            last_y[0] = np.array(res.y)
-            return status, int(res.info.iter), np.array(res.x[:nx]), last_y[0]
+            warm[0] = (np.array(res.x), np.array(res.y))
+            return status, int(res.info.iter), warm[0][0][:nx].copy(), warm[0][1]
         return status, int(res.info.iter), None, None
 
     history = []
@@ -386,8 +417,8 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
         rec = {"iteration": it, "max_zmp_violation_m": cur.zmp, "max_momentum_violation": cur.mom,
                "max_swing_ankle_error_m": cur.ankle, "objective": cur.f, "violation_l1": cur.viol,
                "penalty": mu, "merit": cur.f + mu * cur.viol, "trust_radius": delta}
-        near[0] = (cur.zmp <= NEAR * ZMP_TOL and cur.mom <= NEAR * MOMENTUM_TOL
-                   and cur.ankle <= NEAR * ANKLE_TOL)
+        near[0] = (cur.zmp <= NEAR * problem.zmp_tol and cur.mom <= NEAR * problem.momentum_tol
+                   and cur.ankle <= NEAR * problem.ankle_tol)
         tol = eps[0] + eps[1]            # what the QP's answer is accurate to, per row
         qst, qits, d, y = qp(*bounds(cur, delta), q=qvec(cur, mu), **pending)
         pending.clear()
@@ -398,12 +429,16 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
             history.append(rec)
             if verbose:
                 _print(rec)
-            if bad_qps >= FAILED_QP_LIMIT or it >= max_iter:
+            if bad_qps >= FAILED_QP_LIMIT:
                 status = "failed"
                 message = f"{bad_qps} unusable QPs in a row (last OSQP status {qst!r})"
                 break
+            if it >= max_iter:           # the iteration limit, whatever the last QP gave
+                status = "max_iterations"
+                message = f"{max_iter} iterations (the last QP was unusable: OSQP status {qst!r})"
+                break
             delta = max(0.25 * delta, DELTA_MIN)
-            last_y[0] = None
+            warm[0] = (np.zeros(nx + ng), np.zeros(m))    # x was garbage: start the next QP cold
             it += 1
             continue
         bad_qps = 0
@@ -492,6 +527,8 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
                                f"{100 * (1 - stall[-1] / stall[-1 - STALL_WINDOW]):.2g} % of the l1 violation "
                                f"{stall[-1]:.4g}: a local minimum of the violation")
                     break
+            if warm[0] is not None:      # the last QP's step, seen from the new iterate
+                warm[0][0][:nx] -= trial.x - cur.x
             cur = trial
             J.data = cur.Jnz
             pending["Ax"] = Ax_of(cur)
