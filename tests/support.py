@@ -1,5 +1,8 @@
-"""Helpers shared by the tests: the CLI in a subprocess, a TOML writer, the recomputation check."""
+"""Helpers shared by the tests: the CLI in a subprocess (and interrupted), a TOML writer, the
+recomputation check, the 1 mm foot model."""
+import copy
 import json
+import math
 import os
 import queue
 import re
@@ -10,6 +13,9 @@ import threading
 import time
 
 import numpy as np
+
+import snapopt
+from snapopt.model import load_model
 
 G = 9.81
 
@@ -105,3 +111,19 @@ def interrupt_cli(*args, ready=SOLVER_LINE, timeout=12.0):
             proc.wait()
     reader.join(timeout=5)
     return proc.returncode, "".join(out), err, signalled
+
+
+def tiny_foot_model(tight_limits=False):
+    """The paper model with a 1 mm foot (heel = toe = 0.5 mm); optionally every joint limited to
+    the range its walk snapshots span (the spline is clipped to that), which leaves the body
+    too little freedom to keep the ZMP within +-0.5 mm: an infeasible problem."""
+    d = copy.deepcopy(load_model("paper").to_dict())
+    d["foot"] = {"heel": 0.0005, "toe": 0.0005}
+    d["name"] = "paper_tiny_foot" + ("_tight" if tight_limits else "")
+    if tight_limits:
+        snaps = snapopt.load_motion("walk").snapshots
+        for link in d["links"]:
+            if "joint" in link:
+                vals = [math.degrees(s.angles[link["joint"]]) for s in snaps]
+                link["limits"] = [min(vals), max(vals)]
+    return d

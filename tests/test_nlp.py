@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import snapopt
-from support import check_recomputation, interrupt_cli, run_cli, write_model_toml
+from support import check_recomputation, interrupt_cli, run_cli, tiny_foot_model, write_model_toml
 from snapopt.errors import InputError
 from snapopt.formulation import Formulation
 from snapopt.model import load_model, model_from_dict
@@ -351,21 +351,8 @@ def test_cli_infeasible_exits_3_and_bad_option_exits_2(tmp_path):
 
 # ---------------------------------------------------------------- Ctrl-C
 
-def tight_tiny_foot_model():
-    """A 1 mm foot and every joint limited to the range its walk snapshots span: infeasible,
-    and Ipopt works at it for a long time (at K = 400, many seconds)."""
-    d = foot_model(0.0005, 0.0005)
-    d["name"] = "paper_tiny_foot_tight"
-    snaps = snapopt.load_motion("walk").snapshots
-    for link in d["links"]:
-        if "joint" in link:
-            vals = [math.degrees(s.angles[link["joint"]]) for s in snaps]
-            link["limits"] = [min(vals), max(vals)]
-    return d
-
-
 def test_ctrl_c_during_ipopt_exits_130_and_writes_nothing(tmp_path):
-    model = write_model_toml(tight_tiny_foot_model(), tmp_path / "tight.toml")
+    model = write_model_toml(tiny_foot_model(tight_limits=True), tmp_path / "tight.toml")
     out = tmp_path / "out"
     t0 = time.monotonic()
     # -v: Ipopt's log on stdout says when it is iterating (the signal must land inside Ipopt)

@@ -1,5 +1,4 @@
 """The sequential-QP backend (issue 4): OSQP per iteration, judged by the one evaluator."""
-import copy
 import json
 import math
 import time
@@ -10,9 +9,9 @@ import osqp
 import pytest
 
 import snapopt
-from support import check_recomputation, interrupt_cli, run_cli, write_model_toml
+from support import check_recomputation, interrupt_cli, run_cli, tiny_foot_model, write_model_toml
 from snapopt.errors import InputError
-from snapopt.model import load_model, model_from_dict
+from snapopt.model import model_from_dict
 from snapopt.problem import ANKLE_TOL, MOMENTUM_TOL, ZMP_TOL
 from snapopt.solvers import qp
 
@@ -21,40 +20,14 @@ G = 9.81
 
 # ---- problems ----
 
-def tiny_foot_model(tight_limits=False):
-    """The paper model with a 1 mm foot (heel = toe = 0.5 mm); optionally every joint limited to
-    the range its walk snapshots span (the spline is clipped to that), which leaves the body
-    too little freedom to keep the ZMP within +-0.5 mm: an infeasible problem."""
-    d = copy.deepcopy(load_model("paper").to_dict())
-    d["foot"] = {"heel": 0.0005, "toe": 0.0005}
-    d["name"] = "paper_tiny_foot" + ("_tight" if tight_limits else "")
-    if tight_limits:
-        snaps = snapopt.load_motion("walk").snapshots
-        for link in d["links"]:
-            if "joint" in link:
-                vals = [math.degrees(s.angles[link["joint"]]) for s in snaps]
-                link["limits"] = [min(vals), max(vals)]
-    return d
-
-
 def nlp_answer(p):
-    """The NLP backend's answer; Ipopt on the shared Formulation if that backend is missing."""
-    try:
-        return snapopt.solve(p, solver="nlp")
-    except ImportError:   # pragma: no cover - only while solvers/nlp.py does not exist
-        import casadi as ca
-        from snapopt.formulation import Formulation
-        F = Formulation(p)
-        S = ca.nlpsol("s", "ipopt", {"x": F.x, "p": F.p, "f": F.f, "g": F.g},
-                      {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes"})
-        r = S(x0=F.x_of(p.q_ref), p=F.params(p), lbg=F.lbg, ubg=F.ubg, lbx=F.lbx, ubx=F.ubx)
-        x = np.clip(np.array(r["x"]).ravel(), F.lbx, F.ubx)
-        return snapopt.Solution(p, "nlp", F.q_of(x, p), "converged", 0, 0.0)
+    """The NLP backend's answer (the reference optimum for the QP)."""
+    return snapopt.solve(p, solver="nlp")
 
 
 @pytest.fixture(scope="module")
-def walk():
-    return snapopt.Problem("paper", "walk")
+def walk(walk_problem):
+    return walk_problem
 
 
 @pytest.fixture(scope="module")
