@@ -12,7 +12,7 @@ import pytest
 import snapopt
 from support import check_recomputation, interrupt_cli, run_cli, tiny_foot_model, write_model_toml
 from snapopt.errors import InputError
-from snapopt.formulation import Formulation
+from snapopt.formulation import FZ_MIN, NG_PER, Formulation
 from snapopt.model import load_model, model_from_dict
 from snapopt.motion import motion_from_dict
 from snapopt.problem import ANKLE_TOL, MOMENTUM_TOL, ZMP_TOL
@@ -47,8 +47,8 @@ def foot_model(heel, toe):
     return d
 
 
-# the ZMP window 0.30..0.301 m in front of the ankle: only a foot that pulls on the ground
-# (F_z -> 0, where the moment form of eqs. 4-6 degenerates) "satisfies" it
+# the ZMP window 0.30..0.301 m in front of the ankle: without the contact row, F_z -> 0
+# (where the moment form of eqs. 4-6 degenerates) "satisfies" it
 FAR_FOOT = (-0.3, 0.301)
 
 
@@ -134,7 +134,7 @@ def test_ipopt_record_in_solution(walk_nlp):
     json.dumps(sol.info)
     json.dumps(sol.options)
     json.dumps(sol.to_json_dict(), allow_nan=False)
-    assert sol.warm["lam_g"].shape == (5 * (sol.problem.K - 1),)
+    assert sol.warm["lam_g"].shape == (NG_PER * (sol.problem.K - 1),) and NG_PER == 6
 
 
 def test_shape_cache_is_least_recently_used():
@@ -223,12 +223,31 @@ def test_kid_model_solves():
     assert sol.metrics["objective"] <= it.metrics["objective"]
 
 
-def test_impossible_zmp_window_is_not_reported_feasible():
+def test_infeasible_problem_detected_is_infeasible():
+    """A 1 mm foot with every joint held to the range its snapshots span: Ipopt proves it
+    infeasible (Infeasible_Problem_Detected), which is the status "infeasible"."""
+    p = snapopt.Problem(model_from_dict(tiny_foot_model(tight_limits=True)), "walk", sample_time=0.05)
+    sol = snapopt.solve(p, solver="nlp")
+    assert sol.info["return_status"] == "Infeasible_Problem_Detected"
+    assert sol.status == "infeasible" and sol.feasible is False
+    assert "Infeasible_Problem_Detected" in sol.message
+    assert sol.metrics["max_zmp_violation_m"] > 1e-3      # how far it got, from the evaluator
+
+
+def test_contact_row_keeps_the_foot_pressing():
+    """The ZMP rows alone admit F_z -> 0 for any window; the contact row F_z >= FZ_MIN M g
+    keeps every converged answer on the ground, so Ipopt's verdict and the evaluator's agree.
+    The window 0.30..0.301 m ahead is then met by a motion that drops towards free fall,
+    which the criteria (ZMP and band) accept."""
     p = snapopt.Problem(model_from_dict(foot_model(*FAR_FOOT)), "walk")
     sol = snapopt.solve(p, solver="nlp")
-    assert sol.feasible is False
-    assert sol.status in ("infeasible", "failed", "max_iterations")
-    assert sol.info["return_status"] in sol.message or sol.status == "failed"
+    assert sol.status == "converged"
+    fz = sol.evaluation["fz"][1:-1]
+    Mg = p.w.sum() * 9.81
+    assert np.min(fz) >= FZ_MIN * Mg * (1 - 1e-4)
+    assert np.min(fz) < 0.5 * Mg            # the row is active: the foot is barely loaded
+    assert sol.feasible is True             # the evaluator's verdict agrees with Ipopt's
+    assert np.all((sol.zmp[1:-1] >= 0.3 - p.zmp_tol) & (sol.zmp[1:-1] <= 0.301 + p.zmp_tol))
 
 
 def test_one_mm_foot_is_feasible_for_the_nlp():
@@ -335,12 +354,13 @@ def test_cli_nlp_on_defaults(tmp_path):
 
 
 def test_cli_infeasible_exits_3_and_bad_option_exits_2(tmp_path):
-    model = write_model_toml(foot_model(*FAR_FOOT), tmp_path / "far_foot.toml")
-    r = run_cli("solve", "--solver", "nlp", "--model", str(model), "--motion", "walk",
-             "--out", str(tmp_path / "out"), "--no-plots", "--max-iter", "100")
+    model = write_model_toml(tiny_foot_model(tight_limits=True), tmp_path / "tight.toml")
+    r = run_cli("solve", "--solver", "nlp", "--model", str(model), "--motion", "walk", "--sample-time", "0.05",
+             "--out", str(tmp_path / "out"), "--no-plots")
     assert r.returncode == 3, r.stdout + r.stderr
     d = json.loads((tmp_path / "out" / "solution.json").read_text())
-    assert d["feasible"] is False and d["status"] in ("infeasible", "failed", "max_iterations")
+    assert d["feasible"] is False and d["status"] == "infeasible"
+    assert d["info"]["return_status"] == "Infeasible_Problem_Detected"
     r = run_cli("solve", "--solver", "nlp", "--ipopt-option", "mu_strategy=sideways",
              "--out", str(tmp_path / "bad"), "--no-plots")
     assert r.returncode == 2

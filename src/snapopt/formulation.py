@@ -9,14 +9,17 @@ path and dt.  Constraints g, all from physics.casadi_functions (the shared defin
   (-M_y - lo F_z)/(M g) >= 0 and (hi F_z - (-M_y))/(M g) >= 0;
 - momentum band: h_C,y / b in [-1, 1];
 - swing ankle: (ankle - ankle_ref) in mm, in [-0.5, 0.5] per axis (a box, so that the
-  Euclidean error stays under the evaluator's 1 mm).
+  Euclidean error stays under the evaluator's 1 mm);
+- contact: F_z/(M g) >= FZ_MIN. The two ZMP rows only add up to (hi - lo) F_z >= 0, so
+  without it F_z -> 0 "satisfies" any ZMP window (0 <= -M_y <= 0), a foot that no longer
+  presses on the ground; the evaluator requires F_z > 0.
 
 Objective: sum_k ||W(theta^k - theta_ref^k)||^2 + lambda sum_k ||(Δ²theta^k)/dt^2||^2, the
 same function as Problem.objective.
 
 Besides the whole-trajectory expressions (``x``, ``p``, ``f``, ``g``), ``stage`` is the same
 program cut per interior sample k: an SX Function of (theta^{k-1}, theta^k, theta^{k+1}) and
-sample k's parameters that returns sample k's objective term f_k and its five constraints
+sample k's parameters that returns sample k's objective term f_k and its six constraints
 g_k, so that f = sum_k f_k and g = [g_1; ...; g_{K-1}].  The NLP backend differentiates
 this small Function once and maps the derivatives over the samples (issue 3).
 """
@@ -30,7 +33,8 @@ from .problem import Problem
 
 ANKLE_BOX_MM = 0.5
 BIG = 1e19
-NG_PER = 5  # constraints per interior sample: zmp_lo, zmp_hi, h/band, ankle_x, ankle_z
+FZ_MIN = 0.01  # F_z >= 1 % of the static weight M g (eq. 2): the foot presses on the ground
+NG_PER = 6  # constraints per interior sample: zmp_lo, zmp_hi, h/band, ankle_x, ankle_z, F_z
 
 
 class Formulation:
@@ -54,15 +58,15 @@ class Formulation:
         Fz, mMy = fns["zmp"].map(K - 1)(X[:, :-2], X[:, 1:-1], X[:, 2:], Z[:, :-2], Z[:, 1:-1],
                                         Z[:, 2:], dt)
         h = fns["hc"].map(K - 1)(X[:, 1:-1], X[:, 2:], Z[:, 1:-1], Z[:, 2:], dt)
-        # interleave per sample: [zmp_lo, zmp_hi, h, ankle_x, ankle_z] for k = 1..K-1
+        # interleave per sample: [zmp_lo, zmp_hi, h, ankle_x, ankle_z, F_z] for k = 1..K-1
         G = _constraints(pb, Fz, mMy, h, A[:, 1:-1], lo, hi, band, aref)
         self.ng_per = NG_PER
         g = ca.reshape(G, -1, 1)
         f = _objective(pb, Q[:, :-2], Q[:, 1:-1], Q[:, 2:], qref[:, 1:-1], dt)
         self.x, self.g, self.f = x, g, f
         self.p = ca.vertcat(ca.reshape(qref, -1, 1), lo.T, hi.T, band, ca.reshape(aref, -1, 1), dt)
-        self.lbg = np.tile([0.0, 0.0, -1.0, -ANKLE_BOX_MM, -ANKLE_BOX_MM], K - 1)
-        self.ubg = np.tile([BIG, BIG, 1.0, ANKLE_BOX_MM, ANKLE_BOX_MM], K - 1)
+        self.lbg = np.tile([0.0, 0.0, -1.0, -ANKLE_BOX_MM, -ANKLE_BOX_MM, FZ_MIN], K - 1)
+        self.ubg = np.tile([BIG, BIG, 1.0, ANKLE_BOX_MM, ANKLE_BOX_MM, BIG], K - 1)
         self.lbx = np.tile(pb.limits[:, 0], K - 1)
         self.ubx = np.tile(pb.limits[:, 1], K - 1)
         self.n_p = int(self.p.shape[0])
@@ -112,10 +116,11 @@ class Formulation:
 
 
 def _constraints(pb: Problem, Fz, mMy, h, ankle, lo, hi, band, aref):
-    """The five scaled constraint rows [zmp_lo; zmp_hi; h/band; ankle_x mm; ankle_z mm], one
-    column per sample (one sample or all of them)."""
+    """The six scaled constraint rows [zmp_lo; zmp_hi; h/band; ankle_x mm; ankle_z mm; F_z/(M g)],
+    one column per sample (one sample or all of them)."""
     Mg = float(pb.w.sum()) * physics.G
-    return ca.vertcat((mMy - lo * Fz) / Mg, (hi * Fz - mMy) / Mg, h / band, (ankle - aref) * 1000.0)
+    return ca.vertcat((mMy - lo * Fz) / Mg, (hi * Fz - mMy) / Mg, h / band, (ankle - aref) * 1000.0,
+                      Fz / Mg)
 
 
 def _objective(pb: Problem, qm, q, qp, qref, dt):
@@ -129,7 +134,7 @@ STAGE_INPUTS = ["q_prev", "q", "q_next", "q_ref", "zmp_lower", "zmp_upper", "ban
 def _stage_function(pb: Problem, fns: dict) -> ca.Function:
     """Sample k's objective term and constraints, from the same physics Functions as ``g``.
 
-    stage(q_prev[n], q[n], q_next[n], q_ref[n], lo, hi, band, ankle_ref[2], dt) -> (f_k, g_k[5]),
+    stage(q_prev[n], q[n], q_next[n], q_ref[n], lo, hi, band, ankle_ref[2], dt) -> (f_k, g_k[6]),
     f_k = ||W(q - q_ref)||^2 + lambda ||(q_next - 2 q + q_prev)/dt^2||^2.
     """
     n = pb.n

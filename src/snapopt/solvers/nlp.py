@@ -6,7 +6,7 @@ bounds; objective = ``Problem.objective``). Ipopt and MUMPS ship inside the casa
 
 Build once, solve many:
 
-- ``Formulation.stage`` (sample k's objective term and five constraints, an SX Function
+- ``Formulation.stage`` (sample k's objective term and six constraints, an SX Function
   built from the physics definitions) is differentiated once with SX AD: its Jacobian and
   the exact Hessian of its Lagrangian, two small SX Functions with common-subexpression
   elimination. Both are ``map``-ped over the K-1 interior samples and scattered into the
