@@ -17,7 +17,6 @@ import numpy as np
 import snapopt
 from snapopt.model import load_model
 
-G = 9.81
 
 
 def run_cli(*args, timeout=300):
@@ -53,6 +52,8 @@ def check_recomputation(d: dict) -> None:
     inside the bounds."""
     t = np.array(d["time"])
     dt = t[1] - t[0]
+    G = d["gravity"]
+    assert G == 9.81 and d["units"]["gravity"] == "m/s^2"
     m = np.array(d["points"]["mass"])
     x, z = np.array(d["points"]["x"]), np.array(d["points"]["z"])
     ax = (x[2:] - 2 * x[1:-1] + x[:-2]) / dt**2

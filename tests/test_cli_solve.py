@@ -38,10 +38,33 @@ def test_animate_writes_gif(tmp_path):
 
 
 def test_paper_exact_flag_reported(tmp_path):
+    """The raw update drifts the swing ankle 4.4 mm off its path: converged by the paper's
+    two criteria, not feasible by the evaluator, exit 3."""
     code = main(["solve", "--paper-exact", "--out", str(tmp_path), "--no-plots", "-q"])
     d = json.loads((tmp_path / "solution.json").read_text())
-    assert d["options"]["paper_exact"] is True
-    assert code == (0 if d["feasible"] else 3)
+    assert d["options"]["paper_exact"] is True and d["options"]["momentum_step"] == "smooth"
+    assert d["status"] == "converged" and d["feasible"] is False and code == 3
+    assert "swing ankle" in d["message"]
+
+
+def test_momentum_step_flag_runs_the_papers_step(tmp_path, capsys):
+    code = main(["solve", "--momentum-step", "paper", "--out", str(tmp_path / "p"), "--no-plots", "-q"])
+    d = json.loads((tmp_path / "p" / "solution.json").read_text())
+    assert d["options"]["momentum_step"] == "paper"
+    # measured: the paper's momentum step diverges on walk (README, "How it works")
+    assert d["status"] == "failed" and "diverging" in d["message"] and code == 3
+    assert main(["solve", "--momentum-step", "paper", "--solver", "nlp", "--out", str(tmp_path / "x")]) == 2
+    assert "--momentum-step: applies to --solver iterative" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+
+
+def test_verbose_iterative_prints_one_line_per_iteration(tmp_path, capsys):
+    assert main(["solve", "-v", "--out", str(tmp_path), "--no-plots"]) == 0
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.startswith("iterative ")]
+    d = json.loads((tmp_path / "solution.json").read_text())
+    assert len(lines) == d["iterations"] + 1 == len(d["history"])
+    assert "max ZMP violation" in lines[0]
 
 
 def test_option_for_wrong_solver_is_usage_error(tmp_path, capsys):

@@ -8,11 +8,14 @@ snapopt.InputError with the very message the CLI prints after "error: ".
 """
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import snapopt
@@ -93,6 +96,7 @@ CASES = {
     "motion_sample_time_zero.toml": ("sample_time", ["must be > 0", "got 0"]),
     "motion_sample_time_negative.toml": ("sample_time", ["must be > 0", "got -0.01"]),
     "motion_sample_time_too_large.toml": ("sample_time", ["2 s is larger than the duration 1 s"]),
+    "motion_sample_time_too_coarse.toml": ("sample_time", ["0.8 s gives fewer than 2 intervals", "at most 0.5 s"]),
     # a normalised band with V <= 0, a band <= 0
     "motion_band_needs_V.toml": ("V", ["normalised band needs a walking speed V > 0", "band_absolute"]),
     "motion_negative_V.toml": ("V", ["must be >= 0", "got -0.27"]),
@@ -412,6 +416,7 @@ def test_option_for_another_solver(capsys, tmp_path):
 
 @pytest.mark.parametrize("value, words", [("0", "must be a finite number > 0"), ("-0.01", "must be a finite number > 0"),
                                           ("nan", "must be a finite number > 0"), ("2", "larger than the duration 1 s"),
+                                          ("0.9", "fewer than 2 intervals over the duration 1 s"),
                                           ("1e-9", "at most 100000 are allowed")])
 def test_sample_time_flag(value, words, capsys, tmp_path):
     code, _, err = cli(["solve", "--sample-time", value, "--out", tmp_path / "o"], capsys)
@@ -422,6 +427,23 @@ def test_sample_time_flag(value, words, capsys, tmp_path):
 def test_sample_time_library():
     with pytest.raises(InputError, match="sample_time"):
         snapopt.Problem("paper", "walk", sample_time=-1)
+    with pytest.raises(InputError, match="fewer than 2 intervals"):
+        snapopt.Problem("paper", "walk", sample_time=0.9)
+
+
+def test_sample_time_that_does_not_divide_the_duration_warns(capsys, tmp_path):
+    from snapopt.problem import SampleTimeWarning
+    with pytest.warns(SampleTimeWarning, match=r"0.015 s does not divide the duration 1 s .*using 0.0149254 s \(K = 67\)"):
+        p = snapopt.Problem("paper", "walk", sample_time=0.015)
+    assert p.K == 67 and p.dt == pytest.approx(1 / 67) and len(p.warnings) == 1
+    assert np.allclose(np.diff(p.t), p.dt)
+    code, _, err = cli(["solve", "--sample-time", "0.015", "--out", tmp_path / "o", "--no-plots"], capsys)
+    assert code == 0 and err.count("warning: sample_time: 0.015 s does not divide") == 1
+    d = json.loads((tmp_path / "o" / "solution.json").read_text())
+    assert d["sample_time"] == pytest.approx(1 / 67) and "K = 67" in d["warnings"][0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")          # a sample time that divides: no warning
+        snapopt.Problem("paper", "walk", sample_time=0.02)
 
 
 def test_out_is_a_file(capsys, tmp_path):

@@ -63,6 +63,38 @@ def test_unknown_option_is_input_error(walk_problem):
         snapopt.solve(walk_problem, solver="iterative", alpah=0.3)
 
 
+@pytest.mark.parametrize("key, value, words", [("max_iter", 2.5, "max_iter must be an integer >= 0"),
+                                               ("max_iter", True, "max_iter must be an integer >= 0"),
+                                               ("max_iter", -1, "max_iter must be an integer >= 0"),
+                                               ("paper_exact", "yes", "paper_exact must be True or False"),
+                                               ("verbose", 1, "verbose must be True or False"),
+                                               ("momentum_step", "fast", "momentum_step must be 'smooth' or 'paper'")])
+def test_option_types_are_checked(walk_problem, key, value, words):
+    with pytest.raises(snapopt.InputError, match=words):
+        snapopt.solve(walk_problem, solver="iterative", **{key: value})
+
+
+def test_paper_exact_takes_the_raw_step(walk_problem, monkeypatch):
+    """paper_exact does not cap the step at max_step_rad (only an explosion stops it)."""
+    from snapopt.solvers import iterative
+    seen = []
+    orig = iterative._bounded
+
+    def spy(step, limit, cap=True):
+        seen.append(cap)
+        return orig(step, limit, cap)
+    monkeypatch.setattr(iterative, "_bounded", spy)
+    snapopt.solve(walk_problem, paper_exact=True, max_iter=1)
+    assert seen == [False, False]
+    seen.clear()
+    snapopt.solve(walk_problem, max_iter=1)
+    assert seen == [True, True]
+    step = np.full((3, 2), 0.5)
+    assert np.max(orig(step, 0.2)[0]) == pytest.approx(0.2)          # capped
+    assert np.max(orig(step, 0.2, cap=False)[0]) == 0.5              # raw
+    assert orig(step * 100, 0.2, cap=False)[1].startswith("max |delta theta|")   # exploded
+
+
 def test_unknown_solver_lists_names(walk_problem):
     with pytest.raises(snapopt.InputError, match="available: iterative, nlp, qp"):
         snapopt.solve(walk_problem, solver="newton")

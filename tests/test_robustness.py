@@ -351,3 +351,54 @@ def test_two_runs_into_the_same_folder_leave_whole_files(tmp_path):
     strict_json(out / "solution.json")
     strict_csv(out / "trajectory.csv")
     assert leftovers(out) == []
+
+
+def test_a_killed_runs_staging_folder_is_removed_by_the_next_run(tmp_path, capsys):
+    from snapopt.atomic import _host
+    out = tmp_path / "out"
+    out.mkdir()
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()                                    # its PID no longer runs
+    live = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        names = {"dead": f".snapopt-{_host()}-{dead.pid}-abc", "dead_bench": f".snapopt-bench-{_host()}-{dead.pid}-x",
+                 "live": f".snapopt-{_host()}-{live.pid}-def", "other_host": f".snapopt-elsewhere-{dead.pid}-g",
+                 "unrelated": ".snapopt-notes"}
+        for n in names.values():
+            (out / n).mkdir()
+            (out / n / "solution.json").write_text("{}")
+        assert main(["solve", "--out", str(out), "--no-plots", "-q"]) == 0
+        left = {p.name for p in out.iterdir()}
+        assert names["dead"] not in left and names["dead_bench"] not in left
+        assert {names["live"], names["other_host"], names["unrelated"]} <= left
+        assert {"solution.json", "trajectory.csv"} <= left
+        # and the run's own staging folder is gone
+        assert not [n for n in left if n.startswith(f".snapopt-{_host()}-{os.getpid()}-")]
+    finally:
+        live.kill()
+        live.wait()
+
+
+def test_the_command_imports_light_so_an_early_ctrl_c_is_caught():
+    """``import snapopt.cli`` (what the console script runs before main) loads no numpy,
+    scipy, CasADi or matplotlib: those load inside main, where Ctrl-C is one line and 130."""
+    code = ("import sys, snapopt.cli; heavy = [m for m in ('numpy', 'scipy', 'casadi', 'osqp', 'matplotlib') "
+            "if m in sys.modules]; print(heavy)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and r.stdout.strip() == "[]", r.stdout + r.stderr
+
+
+def test_sigint_while_the_libraries_load(tmp_path):
+    """SIGINT 0.1 s after start lands while numpy/scipy load (or later): one line, exit 130."""
+    import time
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "snapopt", "solve", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    if proc.returncode == 0:          # pragma: no cover - a very fast machine finished first
+        pytest.skip("the run finished before the signal")
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines() == ["interrupted (Ctrl-C): stopped, no partial files written"]
+    assert not out.exists() or not any(out.iterdir())

@@ -20,7 +20,7 @@ def _reject(name):
 
 
 REQUIRED = ["schema", "solver", "status", "feasible", "iterations", "solve_time_s", "sample_time",
-            "time", "joints", "q", "units", "model", "motion", "points", "swing_ankle", "zmp",
+            "gravity", "time", "joints", "q", "units", "model", "motion", "points", "swing_ankle", "zmp",
             "momentum", "initial", "history", "metrics"]
 
 
@@ -108,3 +108,41 @@ def test_converged_but_not_feasible_says_why(walk_problem):
     s = snapopt.solve(walk_problem, paper_exact=True)   # drifts the swing ankle 4.4 mm
     assert s.status == "converged" and not s.feasible
     assert "evaluator finds the trajectory not feasible" in s.message and "swing ankle" in s.message
+
+
+def test_the_explanation_is_not_repeated_by_a_round_trip(walk_problem, tmp_path):
+    s = snapopt.solve(walk_problem, paper_exact=True)
+    s.save(tmp_path / "a")
+    back = snapopt.load_solution(tmp_path / "a")
+    assert back.message == s.message and back.message.count("evaluator finds") == 1
+    back.save(tmp_path / "b")
+    assert json.loads((tmp_path / "b" / "solution.json").read_text())["message"] == s.message
+
+
+def test_views_of_points_ankle_and_bounds(walk_iterative):
+    s, p = walk_iterative, walk_iterative.problem
+    x, z = s.points
+    assert x.shape == z.shape == (p.K + 1, len(p.w))
+    lo, hi = s.zmp_bounds
+    np.testing.assert_array_equal(lo, -p.model.heel * np.ones(p.K + 1))
+    np.testing.assert_array_equal(hi, p.model.toe * np.ones(p.K + 1))
+    np.testing.assert_allclose(s.swing_ankle, p.ankle_ref, atol=1e-3)   # the path is kept
+    # the CM from the points is the evaluator's
+    np.testing.assert_allclose((x @ p.w) / p.w.sum(), s.evaluation["cm"][:, 0])
+
+
+def test_overflowing_forces_are_not_feasible():
+    """A mass so large that F_z overflows gives no finite ZMP: never a feasible verdict."""
+    d = snapopt.load_model("paper").to_dict()
+    d["masses"][0]["mass"] = 1e308
+    p = snapopt.Problem(snapopt.model.model_from_dict(d), "walk")
+    from snapopt.evaluate import evaluate
+    with np.errstate(all="ignore"):
+        e = evaluate(p, p.q_ref)
+    assert not np.all(np.isfinite(e["fz"][1:-1]))
+    assert e["feasible"] is False and e["finite"] is False
+
+
+def test_gravity_is_in_the_file(saved):
+    _, d = saved
+    assert d["gravity"] == snapopt.physics.G == 9.81 and d["units"]["gravity"] == "m/s^2"

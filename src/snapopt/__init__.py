@@ -7,22 +7,36 @@
 """
 from __future__ import annotations
 
-from .errors import InputError
-from .model import Model, load_model
-from .motion import Motion, load_motion
-from .problem import Problem
-from .solution import Solution, load_solution
-from .solvers.registry import available as available_solvers
-from .solvers.registry import register, solve
+import importlib
 
 __version__ = "0.1.0"
+
+# Public names -> the submodule that holds them. Imported on first use (PEP 562), so that
+# ``snapopt`` itself imports in milliseconds: the command line can then catch a Ctrl-C that
+# comes while numpy, scipy and CasADi load, and matplotlib loads only when plotting.
+_EXPORTS = {
+    "InputError": "errors", "Model": "model", "load_model": "model", "Motion": "motion",
+    "load_motion": "motion", "Problem": "problem", "Solution": "solution",
+    "load_solution": "solution", "register": "solvers.registry", "solve": "solvers.registry",
+    "available_solvers": ("solvers.registry", "available"),
+}
+_SUBMODULES = ("atomic", "bench", "cli", "errors", "evaluate", "formulation", "model", "motion",
+               "physics", "plot", "problem", "solution", "solvers", "tomlio")
 __all__ = ["InputError", "Model", "Motion", "Problem", "Solution", "available_solvers",
            "load_model", "load_motion", "load_solution", "plot", "register", "solve"]
 
 
 def __getattr__(name):
-    # matplotlib is imported only when plotting is asked for.
-    if name == "plot":
-        import importlib
-        return importlib.import_module(".plot", __name__)
-    raise AttributeError(name)
+    if name in _EXPORTS:
+        where = _EXPORTS[name]
+        module, attr = where if isinstance(where, tuple) else (where, name)
+        value = getattr(importlib.import_module(f".{module}", __name__), attr)
+        globals()[name] = value
+        return value
+    if name in _SUBMODULES:
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module 'snapopt' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_EXPORTS) | set(_SUBMODULES))

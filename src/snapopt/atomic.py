@@ -7,7 +7,10 @@ so runs writing at the same time, even into the same folder, do not collide.
 from __future__ import annotations
 
 import os
+import re
+import shutil
 import signal
+import socket
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -109,3 +112,47 @@ def publish(files, out: Path) -> list[Path]:
     finally:
         if block:
             signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+STAGE_PREFIX = ".snapopt-"
+
+
+def _host() -> str:
+    return re.sub(r"[^A-Za-z0-9]", "_", socket.gethostname())[:40] or "host"
+
+
+def staging_dir(out: Path, kind: str = "") -> Path:
+    """A private staging folder inside ``out``, named after this host and process
+    (``.snapopt-[KIND-]HOST-PID-XXXX``) so that a later run can tell a dead run's leftovers."""
+    return Path(tempfile.mkdtemp(prefix=f"{STAGE_PREFIX}{kind + '-' if kind else ''}{_host()}-{os.getpid()}-",
+                                 dir=out))
+
+
+def remove_dead_stages(out: Path) -> list[Path]:
+    """Remove the staging folders in ``out`` left by runs of this host that are no longer
+    running (killed with SIGKILL, or the machine went down: nothing could clean up). A folder
+    of a live process, of another host, or not named by ``staging_dir`` is left alone."""
+    pattern = re.compile(rf"^{re.escape(STAGE_PREFIX)}(?:[a-z]+-)?{re.escape(_host())}-(\d+)-")
+    removed = []
+    try:
+        entries = list(Path(out).iterdir())
+    except OSError:
+        return removed
+    for d in entries:
+        m = pattern.match(d.name)
+        if not m or not d.is_dir():
+            continue
+        pid = int(m.group(1))
+        if pid == os.getpid():
+            continue
+        try:
+            os.kill(pid, 0)
+            continue                      # alive (or not ours to signal): leave it
+        except ProcessLookupError:
+            pass
+        except (PermissionError, OSError):
+            continue
+        shutil.rmtree(d, ignore_errors=True)
+        removed.append(d)
+    return removed
+

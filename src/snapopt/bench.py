@@ -78,6 +78,8 @@ def add_arguments(p) -> None:
                         "(flags given explicitly still win)")
     p.add_argument("--max-iter", type=_int(), default=None, help="iteration limit, for every solver")
     p.add_argument("--paper-exact", action="store_true", help="iterative: the paper's raw scheme")
+    p.add_argument("--momentum-step", choices=("smooth", "paper"), default=None,
+                   help="iterative: smooth (default) or paper (eqs. 34-40 as written)")
     p.add_argument("--warm-start", default=None, help="nlp: reference (default) or iterative")
     p.add_argument("--ipopt-option", action="append", metavar="KEY=VALUE", help="nlp: an Ipopt option (repeatable)")
     p.add_argument("--osqp-option", action="append", metavar="KEY=VALUE", help="qp: an OSQP setting (repeatable)")
@@ -452,10 +454,10 @@ def write_outputs(report, table, out: Path) -> list[Path]:
     """Write every file into a staging folder inside ``out``, then rename them in together
     (an error or Ctrl-C on the way leaves none of them, and no temporary file)."""
     import shutil
-    import tempfile
-    from .atomic import atomic_write_text
+    from .atomic import atomic_write_text, remove_dead_stages, staging_dir
+    remove_dead_stages(out)
     from .solution import jsonable
-    stage = Path(tempfile.mkdtemp(prefix=".snapopt-bench-", dir=out))
+    stage = staging_dir(out, "bench")
     try:
         files = [atomic_write_text(stage / "bench.json", json.dumps(jsonable(report), indent=1, allow_nan=False)),
                  atomic_write_text(stage / "bench.csv", to_csv(report)),

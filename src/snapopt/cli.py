@@ -13,7 +13,7 @@ import tempfile
 import warnings
 from pathlib import Path
 
-from .atomic import missing_dirs, publish, remove_empty
+from .atomic import missing_dirs, publish, remove_dead_stages, remove_empty, staging_dir
 from .errors import InputError, one_line
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_INFEASIBLE, EXIT_INTERRUPT = 0, 1, 2, 3, 130
@@ -21,6 +21,7 @@ EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_INFEASIBLE, EXIT_INTERRUPT = 0, 1, 2, 3
 # CLI flag -> (option keyword, solvers that take it)
 SOLVER_FLAGS = {
     "paper_exact": ("--paper-exact", ("iterative",)),
+    "momentum_step": ("--momentum-step", ("iterative",)),
     "warm_start": ("--warm-start", ("nlp",)),
     "ipopt_options": ("--ipopt-option", ("nlp",)),
     "osqp_options": ("--osqp-option", ("qp",)),
@@ -67,7 +68,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--sample-time", type=float, default=None, help="override the motion's sample_time [s]")
     s.add_argument("--max-iter", type=int, default=None, help="iteration limit of the solver")
     s.add_argument("--paper-exact", action="store_true",
-                   help="iterative: the paper's raw theta += J^+ dx (no swing-ankle task, no limits)")
+                   help="iterative: the paper's raw theta += J^+ dx (no swing-ankle task, no limits, no step cap)")
+    s.add_argument("--momentum-step", choices=("smooth", "paper"), default=None,
+                   help="iterative: smooth (default) or paper, the momentum step of eqs. 34-40 as written")
     s.add_argument("--warm-start", default=None, help="nlp: reference (default) or iterative")
     s.add_argument("--ipopt-option", action="append", metavar="KEY=VALUE", help="nlp: an Ipopt option (repeatable)")
     s.add_argument("--osqp-option", action="append", metavar="KEY=VALUE", help="qp: an OSQP setting (repeatable)")
@@ -116,7 +119,8 @@ def prepare_out(path) -> Path:
 
 def flag_options(args) -> dict:
     """The solver options the command line gives (keyword -> value), ``--max-iter`` checked."""
-    given = {"paper_exact": args.paper_exact or None, "warm_start": args.warm_start,
+    given = {"paper_exact": args.paper_exact or None, "momentum_step": getattr(args, "momentum_step", None),
+             "warm_start": args.warm_start,
              "ipopt_options": _kv(args.ipopt_option, "--ipopt-option") or None,
              "osqp_options": _kv(args.osqp_option, "--osqp-option") or None}
     out = {k: v for k, v in given.items() if v is not None}
@@ -136,7 +140,7 @@ def solver_options(args) -> dict:
         if key in SOLVER_FLAGS and args.solver not in SOLVER_FLAGS[key][1]:
             flag, solvers = SOLVER_FLAGS[key]
             raise InputError(f"{flag}: applies to --solver {' or '.join(solvers)}, not {args.solver!r}")
-    if args.verbose and args.solver != "iterative":
+    if args.verbose:
         opts["verbose"] = True
     return opts
 
@@ -215,6 +219,7 @@ def cmd_solve(args) -> int:
     opts = solver_options(args)
     created = missing_dirs(args.out)
     out = prepare_out(args.out)
+    remove_dead_stages(out)     # a killed run's staging folder (nothing else could remove it)
     if not args.quiet:
         print_warnings(problem)
     stage = None
@@ -223,7 +228,7 @@ def cmd_solve(args) -> int:
             if not args.verbose:  # a hard problem's overflow warnings say nothing the status does not
                 warnings.simplefilter("ignore", RuntimeWarning)
             sol = snapopt.solve(problem, solver=args.solver, **opts)
-        stage = Path(tempfile.mkdtemp(prefix=".snapopt-", dir=out))
+        stage = staging_dir(out)
         files = sol.save(stage)
         if not args.no_plots:
             files += snapopt.plot.report(sol, stage, animate=args.animate)

@@ -115,6 +115,9 @@ def motion_from_dict(data: dict, source: str = "<dict>", model=None) -> Motion:
     if dt is not None and duration is not None:
         if dt > duration:
             pr.add("sample_time", f"{dt:g} s is larger than the duration {duration:g} s")
+        elif round(duration / dt) < 2:
+            pr.add("sample_time", f"{dt:g} s gives fewer than 2 intervals over the duration {duration:g} s "
+                   f"(the criteria need an interior sample); use at most {duration / 2:g} s")
         elif duration / dt > MAX_SAMPLES:
             pr.add("sample_time", f"{dt:g} s over {duration:g} s gives {duration / dt:.3g} samples; "
                    f"at most {MAX_SAMPLES} are allowed")

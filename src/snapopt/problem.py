@@ -23,6 +23,10 @@ class GroundWarning(UserWarning):
     """The reference swing ankle dips below the ground (z < 0) by more than GROUND_TOL."""
 
 
+class SampleTimeWarning(UserWarning):
+    """The sample time asked for does not divide the duration; the one used is said."""
+
+
 def check_sample_time(dt, duration: float, field: str = "sample_time", what: str = "") -> float:
     """A sample time [s] for a motion of ``duration`` s: finite, > 0, <= duration, and at most
     MAX_SAMPLES samples. InputError naming ``field`` otherwise. Returns it as a float."""
@@ -34,6 +38,9 @@ def check_sample_time(dt, duration: float, field: str = "sample_time", what: str
         raise InputError(f"{field}: must be a finite number > 0, got {dt:g}")
     if dt > duration:
         raise InputError(f"{field}: {dt:g} s is larger than the duration {duration:g} s{what}")
+    if round(duration / dt) < 2:
+        raise InputError(f"{field}: {dt:g} s gives fewer than 2 intervals over the duration {duration:g} s{what} "
+                         f"(the criteria need an interior sample); use at most {duration / 2:g} s")
     if duration / dt > MAX_SAMPLES:
         raise InputError(f"{field}: {dt:g} s over {duration:g} s gives {duration / dt:.3g} samples; "
                          f"at most {MAX_SAMPLES} are allowed")
@@ -72,8 +79,15 @@ class Problem:
         m = self.motion
         dt = m.sample_time if sample_time is None else check_sample_time(
             sample_time, m.duration, "sample_time", f" of motion {m.name!r}")
-        self.K = max(2, int(round(m.duration / dt)))
+        self.K = int(round(m.duration / dt))
         self.dt = m.duration / self.K
+        self.warnings: list[str] = []
+        if abs(self.dt - dt) > 1e-9 * dt:
+            # K = round(duration / sample_time) intervals of equal length: say so when that
+            # is not the sample time asked for (a warning: the run goes on).
+            where = f"{m.source}: sample_time" if sample_time is None else "sample_time"
+            self._warn(f"{where}: {dt:g} s does not divide the duration {m.duration:g} s of motion {m.name!r}; "
+                       f"using {self.dt:.6g} s (K = {self.K})", SampleTimeWarning)
         self.t = np.linspace(0.0, m.duration, self.K + 1)
         self.joints = self.model.joints
         self.q_ref = interpolate(m, self.joints, self.t)
@@ -86,15 +100,13 @@ class Problem:
         self.zmp_upper = np.full(self.K + 1, self.model.toe)
         ax, az = physics.ankle_position(self.kin, self.q_ref)
         self.ankle_ref = np.hstack([ax, az])
-        self.warnings: list[str] = []
         low = int(np.argmin(az[:, 0]))
         if az[low, 0] < -GROUND_TOL:
             # A warning, not an error (docs/formats.md): the path is still a valid task, and
             # perturbed motions (bench families) must stay solvable.
             msg = (f"{m.source}: snapshots: the interpolated swing ankle goes below the ground "
                    f"(z = {az[low, 0] * 1000:.1f} mm at t = {self.t[low]:.3f} s)")
-            self.warnings.append(msg)
-            warnings.warn(msg, GroundWarning, stacklevel=2)
+            self._warn(msg, GroundWarning)
         if m.band_kind == "normalized":
             if m.height == "cm":
                 x, z = physics.mass_positions(self.kin, self.q_ref)
@@ -119,6 +131,11 @@ class Problem:
         self.smoothness = float(smoothness)
         if not math.isfinite(self.smoothness) or self.smoothness < 0:
             raise InputError(f"smoothness: must be a finite number >= 0 (s^4), got {smoothness!r}")
+
+    def _warn(self, msg: str, category) -> None:
+        """Keep ``msg`` in ``warnings`` (and so in solution.json) and issue it."""
+        self.warnings.append(msg)
+        warnings.warn(msg, category, stacklevel=3)
 
     @property
     def n(self) -> int:

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import physics
 from .atomic import atomic_write_text
 from .evaluate import evaluate
 from .problem import SMOOTHNESS, Problem
@@ -63,9 +64,10 @@ class Solution:
                 f"<= 0 at sample {k} (t = {self.problem.t[k]:.3f} s): the stance foot would leave the ground")
             self.status = "failed"
         elif self.status == "converged" and not self.evaluation["feasible"]:
-            self.message = (self.message + "; " if self.message else "") + (
-                "the solver's own criteria hold, but the evaluator finds the trajectory not feasible: "
-                + ", ".join(_shortfalls(self.problem, self.evaluation["metrics"])))
+            note = ("the solver's own criteria hold, but the evaluator finds the trajectory not feasible: "
+                    + ", ".join(_shortfalls(self.problem, self.evaluation["metrics"])))
+            if note not in self.message:      # a loaded Solution already says so
+                self.message = (self.message + "; " if self.message else "") + note
 
     # ---- convenient views ----
     @property
@@ -87,7 +89,23 @@ class Solution:
 
     @property
     def hn(self) -> np.ndarray:
+        """Normalised CM angular momentum h_C,y / (M H V) [K+1] (NaN at the two end samples)."""
         return self.evaluation["hn"]
+
+    @property
+    def points(self) -> tuple[np.ndarray, np.ndarray]:
+        """Point-mass positions (x, z), each [K+1, N], m in frame O (names: problem.model.mass_names)."""
+        return self.evaluation["x"], self.evaluation["z"]
+
+    @property
+    def swing_ankle(self) -> np.ndarray:
+        """Swing-ankle position [K+1, 2] (x, z), m."""
+        return self.evaluation["ankle"]
+
+    @property
+    def zmp_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The ZMP's lower and upper bound per sample, each [K+1], m."""
+        return self.problem.zmp_lower, self.problem.zmp_upper
 
     def summary(self) -> str:
         m = self.metrics
@@ -112,9 +130,10 @@ class Solution:
             "solve_time_s": float(self.solve_time_s),
             "build_time_s": float(self.build_time_s),
             "sample_time": p.dt,
+            "gravity": physics.G,
             "weights": p.weights,
             "smoothness": p.smoothness,
-            "units": {"time": "s", "q": "rad", "points": "m", "zmp": "m", "mass": "kg",
+            "units": {"time": "s", "q": "rad", "points": "m", "zmp": "m", "mass": "kg", "gravity": "m/s^2",
                       "momentum.normalized": "1 (h_C,y / scale)" if p.motion.band_kind == "normalized"
                       else "kg m^2/s (absolute band, scale = 1)",
                       "momentum.h_cy": "kg m^2/s", "momentum.scale": "kg m^2/s"},

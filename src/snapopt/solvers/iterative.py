@@ -27,6 +27,7 @@ each followed by the joint update theta += J^dagger dx (eqs. 24, 41).
 """
 from __future__ import annotations
 
+import sys
 import time
 
 import numpy as np
@@ -40,7 +41,8 @@ from ..solution import Solution
 
 DEFAULTS = dict(alpha=0.8, max_iter=100, paper_exact=False, momentum_step="smooth", smoothing_time=0.02,
                 vertical_weight=3.0, zmp_margin=1e-3, momentum_margin=0.05, diverge_window=8,
-                max_step_rad=0.2)
+                max_step_rad=0.2, verbose=False)
+_FLAGS = ("paper_exact", "verbose")
 EXPLODE = 50.0  # a step over EXPLODE * max_step_rad means the linear systems blew up
 
 
@@ -192,12 +194,13 @@ def _joint_step(p: Problem, q, dx, paper_exact: bool, vertical_weight: float = 0
     return step
 
 
-def _bounded(step, limit):
-    """Scale a joint step down to ``limit`` rad at most; report one that is non-finite or absurd."""
+def _bounded(step, limit, cap=True):
+    """Scale a joint step down to ``limit`` rad at most (unless not ``cap``: paper_exact takes
+    the raw step); report one that is non-finite or absurd (over EXPLODE * limit) either way."""
     size = float(np.max(np.abs(step))) if step.size else 0.0
     if not np.isfinite(size) or size > EXPLODE * limit:
         return step, f"max |delta theta| = {size:.3g} rad"
-    if size > limit:
+    if cap and size > limit:
         step = step * (limit / size)
     return step, ""
 
@@ -213,8 +216,13 @@ def _options(given: dict) -> dict:
         if k == "momentum_step":
             if v not in ("smooth", "paper"):
                 raise InputError(f"iterative: momentum_step must be 'smooth' or 'paper', got {v!r}")
-        elif k == "paper_exact":
+        elif k in _FLAGS:
+            if not isinstance(v, (bool, np.bool_)):
+                raise InputError(f"iterative: option {k} must be True or False, got {v!r}")
             o[k] = bool(v)
+        elif k == "max_iter":
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+                raise InputError(f"iterative: option max_iter must be an integer >= 0, got {v!r}")
         elif isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
             raise InputError(f"iterative: option {k} must be a finite number >= 0, got {v!r}")
     if o["alpha"] <= 0:
@@ -241,6 +249,9 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
         score = zmax / max(p.model.toe + p.model.heel, 1e-9) + hmax / max(p.band_n, 1e-12)
         history.append({"iteration": it, "max_zmp_violation_m": zmax, "max_momentum_violation": hmax,
                         "objective": p.objective(q)})
+        if o["verbose"]:
+            print(f"iterative {it:4d}: max ZMP violation {zmax * 1000:10.4f} mm, max momentum violation "
+                  f"{hmax:.3e}, objective {history[-1]['objective']:.6g}", file=sys.stderr)
         if callback is not None:
             callback(it, q)
         if not (np.isfinite(zmax) and np.isfinite(hmax)):
@@ -263,7 +274,8 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
         it += 1
         # balance adaptation (eqs. 12-24)
         dx = _balance_dx(p, x, z, Fz, mMy, alpha, o["zmp_margin"])
-        step, bad = _bounded(_joint_step(p, q, dx, o["paper_exact"], o["vertical_weight"]), o["max_step_rad"])
+        step, bad = _bounded(_joint_step(p, q, dx, o["paper_exact"], o["vertical_weight"]), o["max_step_rad"],
+                             cap=not o["paper_exact"])
         if bad:
             status, message = "failed", f"balance step exploded at iteration {it} ({bad})"
             break
@@ -277,7 +289,8 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
         else:
             dx = _momentum_dx_smooth(p, x, z, h, alpha, o["momentum_margin"],
                                          (o["smoothing_time"] / p.dt) ** 4)
-        step2, bad = _bounded(_joint_step(p, q1, dx, o["paper_exact"], o["vertical_weight"]), o["max_step_rad"])
+        step2, bad = _bounded(_joint_step(p, q1, dx, o["paper_exact"], o["vertical_weight"]), o["max_step_rad"],
+                              cap=not o["paper_exact"])
         if bad:
             status, message = "failed", f"momentum step exploded at iteration {it} ({bad})"
             break
