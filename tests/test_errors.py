@@ -574,3 +574,22 @@ if __name__ == "__main__":
     tail = rest.split(END, 1)[1]
     DOC.write_text(head + BEGIN + render_table() + END + tail, encoding="utf-8")
     print(f"wrote {DOC}")
+
+
+def test_a_motion_made_in_code_has_its_sample_time_checked_too():
+    import dataclasses
+    m = snapopt.load_motion("walk")
+    with pytest.raises(InputError, match="walk.toml: sample_time: 0.8 s gives fewer than 2 intervals"):
+        snapopt.Problem("paper", dataclasses.replace(m, sample_time=0.8))
+    with pytest.raises(InputError, match="3 s is larger than the duration 1 s"):
+        snapopt.Problem("paper", dataclasses.replace(m, sample_time=3.0))
+
+
+def test_bench_says_which_sample_time_it_used(tmp_path, capsys):
+    code = main(["bench", "--quick", "--solvers", "iterative", "--family", "0", "--sample-times", "0.015,0.02",
+                 "--out", str(tmp_path / "b")])
+    assert code == 0
+    err = capsys.readouterr().err
+    assert err.count("warning: sample_time: 0.015 s does not divide the duration 1 s") == 1
+    d = json.loads((tmp_path / "b" / "bench.json").read_text())
+    assert list(d["scaling"]["warnings"]) == ["67"]

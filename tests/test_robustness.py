@@ -353,30 +353,35 @@ def test_two_runs_into_the_same_folder_leave_whole_files(tmp_path):
     assert leftovers(out) == []
 
 
-def test_a_killed_runs_staging_folder_is_removed_by_the_next_run(tmp_path, capsys):
-    from snapopt.atomic import _host
+def test_a_killed_runs_staging_folder_is_removed_by_the_next_run(tmp_path):
+    """A run killed with SIGKILL leaves its staging folder; the next run into the same
+    folder removes it, because its lock is free. A live run's folder (lock held), a folder
+    without a lock file and the published files are left alone."""
     out = tmp_path / "out"
     out.mkdir()
-    dead = subprocess.Popen([sys.executable, "-c", "pass"])
-    dead.wait()                                    # its PID no longer runs
-    live = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    holder = ("import sys, time; from pathlib import Path; from snapopt.atomic import staging_dir; "
+              "d = staging_dir(Path(sys.argv[1]), sys.argv[2]); (d / 'solution.json').write_text('{}'); "
+              "print(d.name, flush=True); time.sleep(60)")
+    dead = subprocess.Popen([sys.executable, "-c", holder, str(out), ""], stdout=subprocess.PIPE, text=True)
+    live = subprocess.Popen([sys.executable, "-c", holder, str(out), "bench"], stdout=subprocess.PIPE, text=True)
     try:
-        names = {"dead": f".snapopt-{_host()}-{dead.pid}-abc", "dead_bench": f".snapopt-bench-{_host()}-{dead.pid}-x",
-                 "live": f".snapopt-{_host()}-{live.pid}-def", "other_host": f".snapopt-elsewhere-{dead.pid}-g",
-                 "unrelated": ".snapopt-notes"}
-        for n in names.values():
-            (out / n).mkdir()
-            (out / n / "solution.json").write_text("{}")
+        dead_name, live_name = dead.stdout.readline().strip(), live.stdout.readline().strip()
+        dead.kill()                                   # SIGKILL: nothing can clean up
+        dead.wait()
+        (out / ".snapopt-notes").mkdir()              # no lock file: not ours
+        assert {dead_name, live_name, ".snapopt-notes"} <= {p.name for p in out.iterdir()}
         assert main(["solve", "--out", str(out), "--no-plots", "-q"]) == 0
         left = {p.name for p in out.iterdir()}
-        assert names["dead"] not in left and names["dead_bench"] not in left
-        assert {names["live"], names["other_host"], names["unrelated"]} <= left
+        assert dead_name not in left
+        assert live_name in left and ".snapopt-notes" in left
+        assert (out / live_name / "solution.json").read_text() == "{}"
         assert {"solution.json", "trajectory.csv"} <= left
-        # and the run's own staging folder is gone
-        assert not [n for n in left if n.startswith(f".snapopt-{_host()}-{os.getpid()}-")]
+        assert len([n for n in left if n.startswith(".snapopt-")]) == 2   # the run's own is gone too
     finally:
-        live.kill()
-        live.wait()
+        for p in (dead, live):
+            p.kill()
+            p.wait()
+    assert atomic.remove_dead_stages(out) == [out / live_name]       # its holder is gone now
 
 
 def test_the_command_imports_light_so_an_early_ctrl_c_is_caught():

@@ -146,3 +146,17 @@ def test_overflowing_forces_are_not_feasible():
 def test_gravity_is_in_the_file(saved):
     _, d = saved
     assert d["gravity"] == snapopt.physics.G == 9.81 and d["units"]["gravity"] == "m/s^2"
+
+
+def test_message_none_is_empty_and_warnings_survive_loading(tmp_path):
+    import warnings as w
+    with w.catch_warnings():
+        w.simplefilter("ignore")
+        p = snapopt.Problem("paper", "walk", sample_time=0.015)
+    s = snapopt.Solution(p, "iterative", p.q_ref, "max_iterations", 0, 0.0, message=None)
+    assert s.message == ""
+    s.save(tmp_path)
+    with w.catch_warnings():
+        w.simplefilter("error")                    # loading repeats no warning ...
+        back = snapopt.load_solution(tmp_path)
+    assert back.problem.warnings == p.warnings and "K = 67" in p.warnings[0]   # ... but keeps them

@@ -7,10 +7,8 @@ so runs writing at the same time, even into the same folder, do not collide.
 from __future__ import annotations
 
 import os
-import re
 import shutil
 import signal
-import socket
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -115,44 +113,71 @@ def publish(files, out: Path) -> list[Path]:
 
 
 STAGE_PREFIX = ".snapopt-"
+_LOCK = ".lock"
+_STAGE_LOCKS: dict = {}      # staging folder -> the open, locked file that marks it as in use
 
-
-def _host() -> str:
-    return re.sub(r"[^A-Za-z0-9]", "_", socket.gethostname())[:40] or "host"
+try:                         # POSIX advisory locks; elsewhere stale folders are left alone
+    import fcntl
+except ImportError:          # pragma: no cover - Windows
+    fcntl = None
 
 
 def staging_dir(out: Path, kind: str = "") -> Path:
-    """A private staging folder inside ``out``, named after this host and process
-    (``.snapopt-[KIND-]HOST-PID-XXXX``) so that a later run can tell a dead run's leftovers."""
-    return Path(tempfile.mkdtemp(prefix=f"{STAGE_PREFIX}{kind + '-' if kind else ''}{_host()}-{os.getpid()}-",
-                                 dir=out))
+    """A private staging folder inside ``out`` (``.snapopt-[KIND-]PID-XXXX``), locked by this
+    process for as long as it exists (``remove_stage``), so that a later run can tell a dead
+    run's leftovers from a live one's (``remove_dead_stages``)."""
+    d = Path(tempfile.mkdtemp(prefix=f"{STAGE_PREFIX}{kind + '-' if kind else ''}{os.getpid()}-", dir=out))
+    if fcntl is not None:
+        f = open(d / _LOCK, "w")
+        try:
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:      # a file system without locks: no lock, never removed by others
+            f.close()
+        else:
+            _STAGE_LOCKS[d] = f
+    return d
+
+
+def remove_stage(stage: Path) -> None:
+    """Remove a staging folder of this process and release its lock."""
+    shutil.rmtree(stage, ignore_errors=True)
+    f = _STAGE_LOCKS.pop(Path(stage), None)
+    if f is not None:
+        f.close()
 
 
 def remove_dead_stages(out: Path) -> list[Path]:
-    """Remove the staging folders in ``out`` left by runs of this host that are no longer
-    running (killed with SIGKILL, or the machine went down: nothing could clean up). A folder
-    of a live process, of another host, or not named by ``staging_dir`` is left alone."""
-    pattern = re.compile(rf"^{re.escape(STAGE_PREFIX)}(?:[a-z]+-)?{re.escape(_host())}-(\d+)-")
+    """Remove the staging folders in ``out`` whose run has ended without cleaning up (killed
+    with SIGKILL, or the machine went down), and return them.
+
+    A folder counts as dead only if its lock file can be locked: the run that made it holds
+    that lock until it removes the folder, and the system releases it when the process dies,
+    whatever its PID namespace or host. A folder without a lock file (being created right
+    now, made by an older version, or not ours) is left alone, and so is everything where
+    locks are not available.
+    """
     removed = []
+    if fcntl is None:
+        return removed
     try:
-        entries = list(Path(out).iterdir())
+        entries = [d for d in Path(out).iterdir() if d.name.startswith(STAGE_PREFIX)]
     except OSError:
         return removed
     for d in entries:
-        m = pattern.match(d.name)
-        if not m or not d.is_dir():
-            continue
-        pid = int(m.group(1))
-        if pid == os.getpid():
+        if d in _STAGE_LOCKS:
             continue
         try:
-            os.kill(pid, 0)
-            continue                      # alive (or not ours to signal): leave it
-        except ProcessLookupError:
-            pass
-        except (PermissionError, OSError):
+            f = open(d / _LOCK, "r+")
+        except OSError:      # no lock file, or not a folder: not ours to judge
             continue
-        shutil.rmtree(d, ignore_errors=True)
-        removed.append(d)
+        try:
+            try:
+                fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:  # held: its run is alive
+                continue
+            shutil.rmtree(d, ignore_errors=True)
+            if not d.exists():
+                removed.append(d)
+        finally:
+            f.close()
     return removed
-

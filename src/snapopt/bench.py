@@ -343,8 +343,7 @@ def fit_exponent(points) -> dict:
 # ---------------------------------------------------------------- the run
 
 def run(args) -> int:
-    from .cli import load_problem, prepare_out
-    from .problem import Problem
+    from .cli import load_problem, make_problem, prepare_out
 
     cfg = resolve_config(args)
     solvers = cfg["solvers"]
@@ -355,12 +354,15 @@ def run(args) -> int:
     for dt in cfg["sample_times"]:
         check_sample_time(dt, problem.motion.duration, "--sample-times", f" of motion {problem.motion.name!r}")
         try:
-            p = Problem(problem.model, problem.motion, sample_time=dt)
+            p = make_problem(problem.model, problem.motion, sample_time=dt)   # warnings kept in p.warnings
         except InputError as e:
             raise InputError(f"--sample-times: {dt:g} s for motion {problem.motion.name!r}: {e}") from None
         if any(q.K == p.K for q in sizes):
             raise InputError(f"--sample-times: {dt:g} s gives K = {p.K}, the same as another sample time")
         sizes.append(p)
+    if not args.quiet:
+        for w in dict.fromkeys(w for p in sizes for w in p.warnings if w not in problem.warnings):
+            print(f"warning: {w}", file=sys.stderr)
     family, instances, rejected = ([], [], [])
     if cfg["family"] > 0:
         family, instances, rejected = perturbed_family(problem, cfg["family"], cfg["perturb"], cfg["seed"])
@@ -440,6 +442,7 @@ def _measure(args, cfg, opts, problem, sizes, family, instances, rejected) -> di
                     "sample_time_s": problem.dt, "joints": list(problem.joints)},
         "head_to_head": {"summary": head_summary, "runs": [r for s in solvers for r in head[s]]},
         "scaling": {"summary": scaling_summary, "fits": fits,
+                    "warnings": {str(p.K): list(p.warnings) for p in sizes if p.warnings},
                     "runs": [r for s in solvers for p in sizes for r in scaling[(s, p.K)]]},
         "family": None if not family else {
             "n": len(family), "perturb_deg": cfg["perturb"], "seed": cfg["seed"],
@@ -453,8 +456,7 @@ def _measure(args, cfg, opts, problem, sizes, family, instances, rejected) -> di
 def write_outputs(report, table, out: Path) -> list[Path]:
     """Write every file into a staging folder inside ``out``, then rename them in together
     (an error or Ctrl-C on the way leaves none of them, and no temporary file)."""
-    import shutil
-    from .atomic import atomic_write_text, remove_dead_stages, staging_dir
+    from .atomic import atomic_write_text, remove_dead_stages, remove_stage, staging_dir
     remove_dead_stages(out)
     from .solution import jsonable
     stage = staging_dir(out, "bench")
@@ -467,7 +469,7 @@ def write_outputs(report, table, out: Path) -> list[Path]:
             files.append(family_figure(report, stage / "bench_family.png"))
         return publish(files, out)
     finally:
-        shutil.rmtree(stage, ignore_errors=True)
+        remove_stage(stage)
 
 
 def _progress(total, quiet):

@@ -7,13 +7,12 @@ written); 2 bad input or usage (one line naming the file and field; nothing writ
 from __future__ import annotations
 
 import argparse
-import shutil
 import sys
 import tempfile
 import warnings
 from pathlib import Path
 
-from .atomic import missing_dirs, publish, remove_dead_stages, remove_empty, staging_dir
+from .atomic import missing_dirs, publish, remove_dead_stages, remove_empty, remove_stage, staging_dir
 from .errors import InputError, one_line
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_INFEASIBLE, EXIT_INTERRUPT = 0, 1, 2, 3, 130
@@ -238,10 +237,10 @@ def cmd_solve(args) -> int:
             f.unlink()
     except BaseException:
         if stage is not None:
-            shutil.rmtree(stage, ignore_errors=True)
+            remove_stage(stage)
         remove_empty(created)
         raise
-    shutil.rmtree(stage, ignore_errors=True)
+    remove_stage(stage)
     if not args.quiet:
         print(sol.summary())
         if sol.message:

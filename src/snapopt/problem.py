@@ -77,8 +77,11 @@ class Problem:
         self.motion = load_motion(motion)
         self.motion.check_against(self.model)
         m = self.motion
-        dt = m.sample_time if sample_time is None else check_sample_time(
-            sample_time, m.duration, "sample_time", f" of motion {m.name!r}")
+        # checked here too: a Motion made in code (or changed with dataclasses.replace) has not
+        # been through the file's validation
+        dt = check_sample_time(m.sample_time if sample_time is None else sample_time, m.duration,
+                               "sample_time" if sample_time is not None else f"{m.source}: sample_time",
+                               f" of motion {m.name!r}")
         self.K = int(round(m.duration / dt))
         self.dt = m.duration / self.K
         self.warnings: list[str] = []

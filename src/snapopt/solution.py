@@ -5,6 +5,7 @@ import csv
 import io
 import json
 import math
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -40,6 +41,7 @@ class Solution:
     options: dict = field(default_factory=dict)
 
     def __post_init__(self):
+        self.message = str(self.message or "")
         if self.status not in STATUSES:
             raise ValueError(f"unknown status {self.status!r}")
         q = np.asarray(self.q, dtype=float)
@@ -240,8 +242,12 @@ def load_solution(path) -> Solution:
     try:
         model = model_from_dict(d["model"], source=f"{path}:model")
         motion = motion_from_dict(d["motion"]["definition"], source=f"{path}:motion")
-        problem = Problem(model, motion, sample_time=d["sample_time"], weights=d.get("weights"),
-                          smoothness=d.get("smoothness", SMOOTHNESS))
+        with warnings.catch_warnings():     # the file keeps the warnings of the run that wrote it
+            warnings.simplefilter("ignore", UserWarning)
+            problem = Problem(model, motion, sample_time=d["sample_time"], weights=d.get("weights"),
+                              smoothness=d.get("smoothness", SMOOTHNESS))
+        if isinstance(d.get("warnings"), list):
+            problem.warnings = [str(w) for w in d["warnings"]]
         q = np.array(d["q"], dtype=float)
         if q.shape != (problem.K + 1, problem.n):
             raise InputError(f"{path}: q: expected [{problem.K + 1}][{problem.n}] angles, got shape {q.shape}")
