@@ -593,3 +593,25 @@ def test_bench_says_which_sample_time_it_used(tmp_path, capsys):
     assert err.count("warning: sample_time: 0.015 s does not divide the duration 1 s") == 1
     d = json.loads((tmp_path / "b" / "bench.json").read_text())
     assert list(d["scaling"]["warnings"]) == ["67"]
+
+
+@pytest.mark.parametrize("call, words", [
+    (lambda: snapopt.Problem(snapopt.load_motion("walk"), snapopt.load_model("paper")), "are the model and the motion swapped?"),
+    (lambda: snapopt.Problem("paper", "walk", sample_time="0.005"), "sample_time: expected a number of seconds, got '0.005'"),
+    (lambda: snapopt.Problem("paper", "walk", sample_time=True), "sample_time: expected a number of seconds, got True"),
+    (lambda: snapopt.solve(snapopt.Problem("paper", "walk"), zmp_margin=1.0), "zmp_margin must be less than half the foot"),
+    (lambda: snapopt.solve(snapopt.Problem("paper", "walk"), diverge_window=0), "diverge_window must be an integer >= 1"),
+    (lambda: snapopt.solve(snapopt.Problem("paper", "walk"), momentum_margin=1.5), "momentum_margin must be < 1"),
+])
+def test_library_misuse_is_input_error(call, words):
+    with pytest.raises(InputError) as e:
+        call()
+    assert words in str(e.value) and "\n" not in str(e.value)
+
+
+def test_saving_onto_a_file_is_input_error(walk_iterative, tmp_path):
+    f = tmp_path / "file.toml"
+    f.write_text("keep")
+    with pytest.raises(InputError, match="exists and is a file, not a folder"):
+        walk_iterative.save(f)
+    assert f.read_text() == "keep"

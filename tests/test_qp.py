@@ -341,3 +341,23 @@ def test_ctrl_c_during_osqp_exits_130_and_writes_nothing(tmp_path):
     assert not (out / "solution.json").exists()
     assert "qp:" not in stdout           # no summary line: no Solution was made
     assert time.monotonic() - t0 < 15
+
+
+def test_osqp_messages_are_kept_not_printed(walk, monkeypatch, capfd):
+    """OSQP prints errors (e.g. a failed polishing) through Python's stdout and again on the
+    C stderr even when not verbose: they go into info["osqp_messages"], not the terminal."""
+    import os
+    orig = osqp.OSQP.solve
+
+    def noisy(self, *a, **k):
+        res = orig(self, *a, **k)
+        print("ERROR in osqp_solve: Failed polishing")
+        os.write(2, b"ERROR in LDL_factor: Error in KKT matrix LDL factorization\n")
+        return res
+    monkeypatch.setattr(osqp.OSQP, "solve", noisy)
+    sol = snapopt.solve(walk, solver="qp")
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
+    assert sol.info["osqp_messages"] == ["ERROR in osqp_solve: Failed polishing",
+                                         "ERROR in LDL_factor: Error in KKT matrix LDL factorization"]
+    assert sol.feasible

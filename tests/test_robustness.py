@@ -92,8 +92,11 @@ def _violent_text():
 
 # case -> (flag, file text, must it end infeasible?)
 HARD = {
-    # a foot of +-0.01 mm: the ZMP would have to stay on the ankle
-    "tiny_foot": ("--model", lambda: _model_text(heel=0.00001, toe=0.00001), True),
+    # a foot of +-0.01 mm: the ZMP has to stay on the ankle. Hard, but not impossible: with
+    # its margin scaled to the foot (1 um) the iterative scheme pins the ZMP there (34
+    # iterations, 7.4 deg RMS from the snapshots), so the verdict may be feasible; the check
+    # below then holds it to the tolerance of 1 % of the foot
+    "tiny_foot": ("--model", lambda: _model_text(heel=0.00001, toe=0.00001), False),
     # a step in 0.3 s with the trunk flung 110 deg and back: the ZMP runs metres off the foot
     "violent_motion": ("--motion", _violent_text, True),
     # a band of 1e-6 (tolerance: 1 % of the band): hard, but the 9-joint model can counter-rotate
@@ -119,7 +122,8 @@ def test_hard_problem_ends_honestly(case, tmp_path, capsys):
     if d["feasible"]:
         # a legitimate answer: converged, exit 0, and the evaluator agrees criterion by criterion
         assert code == 0 and d["status"] == "converged"
-        assert d["metrics"]["max_zmp_violation_m"] <= 1e-4
+        foot = d["model"]["foot"]["heel"] + d["model"]["foot"]["toe"]
+        assert d["metrics"]["max_zmp_violation_m"] <= min(1e-4, 0.01 * foot)
         assert d["metrics"]["max_momentum_violation"] <= 0.01 * d["motion"]["band"]
         hn = [v for v in d["momentum"]["normalized"] if v is not None]
         assert max(abs(v) for v in hn) <= 1.01 * d["motion"]["band"]
@@ -171,6 +175,24 @@ def test_iterative_divergence_stops_failed(walk_problem):
     assert any(w in sol.message for w in ("diverg", "exploded")), sol.message
     assert not sol.feasible
     assert all(np.isfinite(sol.q).ravel())
+    # the least-violating iterate is reported, not the diverged last one
+    k = sol.info["reported_iteration"]
+    assert k < sol.iterations and f"iteration {k} of {sol.iterations}" in sol.message
+    row = sol.history[k]
+    assert sol.metrics["max_zmp_violation_m"] == pytest.approx(row["max_zmp_violation_m"], rel=1e-9)
+    assert row["max_zmp_violation_m"] == min(r["max_zmp_violation_m"] for r in sol.history) or \
+        row["max_momentum_violation"] <= sol.history[-1]["max_momentum_violation"]
+    assert sol.metrics["max_zmp_violation_m"] < sol.history[-1]["max_zmp_violation_m"]
+
+
+def test_iterative_on_a_too_fine_grid_reports_no_worse_than_the_start():
+    """At dt = 2 ms the scheme diverges (README, known limitations); what it reports is never
+    worse than the interpolated trajectory it started from."""
+    p = snapopt.Problem("paper", "walk", sample_time=0.002)
+    sol = snapopt.solve(p, solver="iterative")
+    assert sol.status == "failed" and not sol.feasible
+    assert sol.metrics["max_zmp_violation_m"] <= sol.initial["metrics"]["max_zmp_violation_m"] + 1e-12
+    assert sol.metrics["min_normal_force_N"] > 0
 
 
 # ---------------------------------------------------------------- atomic writes

@@ -30,6 +30,8 @@ class SampleTimeWarning(UserWarning):
 def check_sample_time(dt, duration: float, field: str = "sample_time", what: str = "") -> float:
     """A sample time [s] for a motion of ``duration`` s: finite, > 0, <= duration, and at most
     MAX_SAMPLES samples. InputError naming ``field`` otherwise. Returns it as a float."""
+    if isinstance(dt, (bool, str, bytes)):
+        raise InputError(f"{field}: expected a number of seconds, got {dt!r}")
     try:
         dt = float(dt)
     except (TypeError, ValueError):

@@ -164,6 +164,9 @@ class Solution:
     def save(self, directory) -> list[Path]:
         """Write ``solution.json`` and ``trajectory.csv`` into ``directory`` (atomically)."""
         out = Path(directory)
+        if out.exists() and not out.is_dir():
+            from .errors import InputError
+            raise InputError(f"{out}: exists and is a file, not a folder")
         out.mkdir(parents=True, exist_ok=True)
         text = json.dumps(self.to_json_dict(), indent=1, allow_nan=False)
         paths = [atomic_write_text(out / "solution.json", text),

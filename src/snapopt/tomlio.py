@@ -1,6 +1,7 @@
 """Reading TOML files and resolving bundled names, with parse errors as InputError."""
 from __future__ import annotations
 
+import os
 import sys
 from importlib import resources
 from pathlib import Path
@@ -21,6 +22,11 @@ def bundled_names(kind: str) -> list[str]:
 
 def resolve(name_or_path: str | Path, kind: str) -> Path:
     """A bundled name (``"walk"``) or a path to a TOML file."""
+    if not isinstance(name_or_path, (str, os.PathLike)):
+        raise InputError(f"expected a {kind[:-1]} (a {kind[:-1].capitalize()}, a bundled name or a path to a "
+                         f"TOML file), got {type(name_or_path).__name__}"
+                         + (" (are the model and the motion swapped?)" if type(name_or_path).__name__
+                            in ("Model", "Motion") else ""))
     s = str(name_or_path)
     p = Path(s)
     if p.suffix == ".toml" or p.exists() or "/" in s or "\\" in s:

@@ -227,6 +227,11 @@ def _options(given: dict) -> dict:
             raise InputError(f"iterative: option {k} must be a finite number >= 0, got {v!r}")
     if o["alpha"] <= 0:
         raise InputError(f"iterative: option alpha must be > 0, got {o['alpha']!r}")
+    if isinstance(o["diverge_window"], bool) or o["diverge_window"] < 1 or o["diverge_window"] != int(o["diverge_window"]):
+        raise InputError(f"iterative: option diverge_window must be an integer >= 1, got {o['diverge_window']!r}")
+    if o["momentum_margin"] >= 1:
+        raise InputError(f"iterative: option momentum_margin must be < 1 (a fraction of the band), "
+                         f"got {o['momentum_margin']!r}")
     o["max_iter"] = int(o["max_iter"])
     return o
 
@@ -235,10 +240,17 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
     """Run the iterative scheme from the reference (or ``q0`` [K+1, n]); options in DEFAULTS."""
     o = _options(options)
     p = problem
+    width = float(np.min(p.zmp_upper - p.zmp_lower))
+    if options.get("zmp_margin") is None:          # the default: at most 10 % of a small foot
+        o["zmp_margin"] = min(o["zmp_margin"], 0.1 * width)
+    elif o["zmp_margin"] >= 0.5 * width:
+        raise InputError(f"iterative: option zmp_margin must be less than half the foot "
+                         f"({0.5 * width * 1000:g} mm), got {o['zmp_margin'] * 1000:g} mm")
     t0 = time.perf_counter()
     q = (p.q_ref if q0 is None else np.asarray(q0, float)).copy()
     history, status, message = [], "max_iterations", ""
     best = np.inf
+    best_q, best_it = q.copy(), 0      # the least-violating iterate so far (reported if not converged)
     worse = 0
     it = 0
     alpha = o["alpha"]
@@ -260,6 +272,8 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
         if zmax <= p.zmp_tol and hmax <= p.momentum_tol:
             status = "converged"
             break
+        if score < best:
+            best_q, best_it = q.copy(), it
         if score < best * (1 - 1e-3):
             best, worse = score, 0
         else:
@@ -298,7 +312,17 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
         if not o["paper_exact"]:
             q1 = np.clip(q1, p.limits[:, 0], p.limits[:, 1])
         q = q1
+    info = {"reported_iteration": it}
+    if status != "converged" and best_it != it and np.all(np.isfinite(best_q)):
+        # Not converged: hand back the least-violating iterate, not the last one (after a
+        # divergence the last can be far worse than the start).
+        q = best_q
+        info["reported_iteration"] = best_it
+        message = (message + "; " if message else "") + (
+            f"the least-violating iterate is reported (iteration {best_it} of {it}; "
+            f"max ZMP violation {history[best_it]['max_zmp_violation_m'] * 1000:.3g} mm, "
+            f"max momentum violation {history[best_it]['max_momentum_violation']:.3g})")
     elapsed = time.perf_counter() - t0
     return Solution(problem=p, solver="iterative", q=q, status=status, iterations=it,
-                    solve_time_s=elapsed, history=history, message=message,
+                    solve_time_s=elapsed, history=history, message=message, info=info,
                     options=o)

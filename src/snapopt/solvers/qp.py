@@ -33,8 +33,10 @@ from __future__ import annotations
 import contextlib
 import io
 import math
+import os
 import signal
 import sys
+import tempfile
 import threading
 import time
 from dataclasses import dataclass
@@ -160,6 +162,43 @@ def _build(problem: Problem) -> _Built:
 def _get_built(problem: Problem) -> tuple[_Built, bool]:
     b, built, _ = _CACHE.get(problem, _build)
     return b, built
+
+
+class _Held:
+    text = ""
+
+
+_FD_LOCK = threading.Lock()
+
+
+@contextlib.contextmanager
+def _c_stderr_held():
+    """Hold what C code writes to file descriptor 2 during the block (``held.text``).
+
+    OSQP's C error messages bypass Python's sys.stderr. Only in the main thread (fd 2 is the
+    whole process's) and only when fd 2 exists; otherwise nothing is held."""
+    held = _Held()
+    if threading.current_thread() is not threading.main_thread() or not _FD_LOCK.acquire(blocking=False):
+        yield held
+        return
+    try:
+        try:
+            sys.stderr.flush()
+            saved = os.dup(2)
+        except (OSError, ValueError, AttributeError):
+            yield held
+            return
+        with tempfile.TemporaryFile() as tmp:
+            os.dup2(tmp.fileno(), 2)
+            try:
+                yield held
+            finally:
+                os.dup2(saved, 2)
+                os.close(saved)
+                tmp.seek(0)
+                held.text = tmp.read().decode("utf-8", "replace")
+    finally:
+        _FD_LOCK.release()
 
 
 def _interrupted() -> None:
@@ -362,6 +401,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
     warm = [None]
     near = [False]               # the current iterate is near feasible (QP accuracy matters)
     said = io.StringIO()
+    messages: list = []          # OSQP's own messages (not printed unless verbose)
 
     def qp(l=None, u=None, **data):
         """One QP solve after updating its data: (status, iterations, d or None, y or None)."""
@@ -374,16 +414,17 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
         if settings["verbose"]:                     # OSQP's own log, as it comes
             res = solver.solve(raise_error=False)
         else:
-            # OSQP prints through Python's sys.stdout even when not verbose ("Solver
-            # interrupted" on Ctrl-C): hold it, and pass on anything but that
+            # Even when not verbose OSQP prints: "Solver interrupted" on Ctrl-C, and errors
+            # such as a failed polishing ("ERROR in LDL_factor ...") through Python's
+            # sys.stdout and again on the C stderr. Hold both; keep the messages in info.
             said.seek(0)
             said.truncate()
-            with contextlib.redirect_stdout(said):
+            with contextlib.redirect_stdout(said), _c_stderr_held() as held:
                 res = solver.solve(raise_error=False)
-            text = "".join(ln for ln in said.getvalue().splitlines(keepends=True)
-                           if ln.strip() != "Solver interrupted")
-            if text:
-                sys.stdout.write(text)
+            for ln in (said.getvalue() + held.text).splitlines():
+                ln = ln.strip()
+                if ln and ln != "Solver interrupted" and ln not in messages and len(messages) < 20:
+                    messages.append(ln)
         counts["qp"] += 1
         counts["osqp"] += int(res.info.iter)
         status = str(res.info.status)
@@ -553,7 +594,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
     info = {"qp_count": counts["qp"], "osqp_iterations_total": counts["osqp"], "osqp_setups": counts["setups"],
             "unpolished_qps": counts["unpolished"], "final_eps_abs": eps[0], "final_eps_rel": eps[1],
             "penalty": mu, "trust_radius": delta, "n_variables": nx, "n_constraints": ng,
-            "osqp_settings": dict(settings)}
+            "osqp_settings": dict(settings), "osqp_messages": list(messages)}
     return Solution(problem=p, solver="qp", q=q, status=status, iterations=it, solve_time_s=elapsed,
                     build_time_s=build_time, history=history, info=info, message=message,
                     options={"max_iter": max_iter, "osqp_options": dict(user_osqp), "verbose": verbose})
