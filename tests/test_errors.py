@@ -66,6 +66,7 @@ CASES = {
     "model_negative_mass.toml": ("masses[1].mass", ["must be > 0", "got -18.28"]),
     "model_negative_H.toml": ("H", ["must be > 0", "got -1.4"]),
     "model_no_masses.toml": ("masses", ["need at least one point mass"]),
+    "model_no_joints.toml": ("links", ["no link has a joint: nothing to adapt"]),
     # duplicate link, joint or mass names
     "model_duplicate_link.toml": ("links[3].name", ["duplicate link name 'trunk'"]),
     "model_duplicate_joint.toml": ("links[9].joint", ["duplicate joint name 'elbow_1'"]),
@@ -615,3 +616,24 @@ def test_saving_onto_a_file_is_input_error(walk_iterative, tmp_path):
     with pytest.raises(InputError, match="exists and is a file, not a folder"):
         walk_iterative.save(f)
     assert f.read_text() == "keep"
+
+
+def test_check_follows_a_models_default_motion(tmp_path, capsys):
+    src = (Path(snapopt.__file__).parent / "data" / "models" / "paper.toml").read_text()
+    assert 'default_motion = "walk"' in src
+    bad = tmp_path / "dm.toml"
+    bad.write_text(src.replace('default_motion = "walk"', 'default_motion = "nope"'))
+    code, _, err = cli(["check", bad], capsys)
+    assert code == 2 and err.strip() == (f"error: {bad}: default_motion: nope: no bundled motion of that name "
+                                         "(bundled: kid_walk, walk)")
+    offset = tmp_path / "offset.toml"     # a foot window ahead of the ankle: heel < 0
+    offset.write_text(src.replace("heel = 0.07", "heel = -0.02"))
+    code, out, _ = cli(["check", offset], capsys)
+    assert code == 0 and "foot [0.02, 0.14] m" in out and "default motion 'walk' (checked)" in out
+
+
+def test_plot_of_a_file_that_is_not_json(tmp_path, capsys):
+    f = tmp_path / "walk.toml"
+    f.write_text('name = "walk"\n')
+    code, _, err = cli(["plot", f], capsys)
+    assert code == 2 and err.startswith(f"error: {f}: not a solution.json: not JSON (")

@@ -43,6 +43,7 @@ QUICK = dict(repeat=1, sample_times=(0.02, 0.01), family=3, perturb=5.0, seed=0)
 MAX_DRAWS_PER_INSTANCE = 20   # a family draw whose Problem is invalid is drawn again, this many times at most
 METRICS = ("max_zmp_violation_m", "max_momentum_violation", "rms_deviation_deg",
            "max_swing_ankle_error_m", "objective", "rms_joint_acceleration_rad_s2")
+OBJ_ZERO = 1e-12   # rad^2: an objective this small is the reference itself (ratios of it are noise)
 CSV_FIELDS = ("section", "solver", "instance", "K", "sample_time_s", "run", "warmup", "wall_s", "solve_s",
               "build_s", "reported_solve_s", "status", "feasible", "iterations") + METRICS + ("message",)
 
@@ -492,8 +493,12 @@ def _family_summary(fam, solvers) -> list[dict]:
         ratios = []
         if nlp_obj is not None:
             for r, ref in zip(rows, nlp_obj):
-                if r["feasible"] and r["objective"] is not None and ref is not None and ref > 0:
+                if not (r["feasible"] and r["objective"] is not None and ref is not None):
+                    continue
+                if ref > OBJ_ZERO:
                     ratios.append(r["objective"] / ref)
+                elif r["objective"] <= OBJ_ZERO:   # both at the reference: a ratio of round-off
+                    ratios.append(1.0)
         out.append({"solver": s, "n": len(rows), "successes": n_ok, "failures": len(rows) - n_ok,
                     "success_rate": n_ok / len(rows) if rows else None,
                     "statuses": {st: [r["status"] for r in rows].count(st)
@@ -728,7 +733,7 @@ def markdown(rep) -> str:
               "and the NLP are feasible (their count in brackets)."]
     gl = rep["goals"]
     if gl and gl[0]["applies"]:
-        L += ["", "### Goals of issue 5 (paper / walk, K = 100)", ""]
+        L += ["", "### Goals the numbers are held against (paper / walk, K = 100)", ""]
         if o["quick"] or o["repeat"] < 5 or len(rep["scaling"]["summary"]) < 4 * len(o["solvers"]):
             L += [f"Indicative only: repeat {o['repeat']}, {len(o['sample_times_s'])} sample time(s)"
                   f"{', family of ' + str(o['family']) if o['family'] else ', no family'}; "

@@ -294,7 +294,7 @@ def cmd_check(args) -> int:
     """Print what a model or motion file holds, or every problem in it (one per line, exit 2)."""
     from .errors import Problems
     from .model import load_model, model_from_dict
-    from .motion import motion_from_dict
+    from .motion import load_motion, motion_from_dict
     from .tomlio import read_toml
     path = Path(args.file)
     if path.is_dir():
@@ -306,9 +306,15 @@ def cmd_check(args) -> int:
     try:
         if kind == "model":
             m = model_from_dict(data, source=str(path))
+            extra = ""
+            if m.default_motion:        # what `snapopt solve --model FILE` would run
+                ref = _resolve_ref(m.default_motion, "motions", str(path), "default_motion")
+                mo = load_motion(ref)
+                mo.check_against(m)
+                extra = f", default motion {mo.name!r} (checked)"
             print(f"{path}: model {m.name!r}: {len(m.links)} links, {m.n_joints} joints "
                   f"({', '.join(m.joints)}), {len(m.masses)} masses, {m.total_mass:g} kg, H {m.H:g} m, "
-                  f"foot [-{m.heel:g}, {m.toe:g}] m, swing ankle at the end of {m.swing_ankle!r}")
+                  f"foot [{-m.heel:g}, {m.toe:g}] m, swing ankle at the end of {m.swing_ankle!r}{extra}")
         else:
             pr = Problems(str(path))
             model = None
@@ -330,7 +336,7 @@ def cmd_check(args) -> int:
             if model is not None:
                 p = make_problem(model, mo)
                 print_warnings(p)
-                msg += f"; valid for model {p.model.name!r} (K = {p.K})"
+                msg += f"; valid for model {p.model.name!r} (K = {p.K}, grid dt {p.dt:.6g} s)"
             else:
                 msg += "; no model given (use --model, or a model field) so the joints were not checked"
             print(msg)

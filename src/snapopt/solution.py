@@ -238,8 +238,12 @@ def load_solution(path) -> Solution:
         path = path / "solution.json"
     try:
         d = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as e:
-        raise InputError(f"{path}: cannot read solution: {e}") from None
+    except json.JSONDecodeError as e:
+        raise InputError(f"{path}: not a solution.json: not JSON ({e})") from None
+    except UnicodeDecodeError as e:
+        raise InputError(f"{path}: not a solution.json: not UTF-8 text ({e.reason} at byte {e.start})") from None
+    except OSError as e:
+        raise InputError(f"{path}: cannot read solution: {e.strerror or e}") from None
     if not isinstance(d, dict) or d.get("schema") != SCHEMA:
         raise InputError(f"{path}: schema: expected {SCHEMA!r}, got {d.get('schema') if isinstance(d, dict) else None!r}")
     try:
