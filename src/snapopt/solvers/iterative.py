@@ -22,8 +22,9 @@ each followed by the joint update theta += J^dagger dx (eqs. 24, 41).
   ``paper_exact=True`` runs the raw theta += J_x^dagger dx instead.
 - alpha (default 0.8) and the margins (targets 1 mm inside the ZMP bounds, 5 % inside
   the band) make the loop stop cleanly inside the tolerances; a step larger than
-  ``max_step_rad`` is scaled down; growing violation for ``diverge_window`` iterations, or a
-  step that explodes, ends with status "failed".
+  ``max_step_rad`` is scaled down (not with ``paper_exact``); growing violation for
+  ``diverge_window`` iterations, or a step that explodes, ends with status "failed"; a run
+  that does not converge reports its least-violating iterate.
 """
 from __future__ import annotations
 
@@ -250,7 +251,7 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
     q = (p.q_ref if q0 is None else np.asarray(q0, float)).copy()
     history, status, message = [], "max_iterations", ""
     best = np.inf
-    best_q, best_it = q.copy(), 0      # the least-violating iterate so far (reported if not converged)
+    best_q, best_it, best_score = q.copy(), 0, np.inf   # the least-violating iterate (reported if not converged)
     worse = 0
     it = 0
     alpha = o["alpha"]
@@ -272,8 +273,8 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
         if zmax <= p.zmp_tol and hmax <= p.momentum_tol:
             status = "converged"
             break
-        if score < best:
-            best_q, best_it = q.copy(), it
+        if score < best_score:
+            best_q, best_it, best_score = q.copy(), it, score
         if score < best * (1 - 1e-3):
             best, worse = score, 0
         else:
