@@ -128,3 +128,16 @@ def tiny_foot_model(tight_limits=False):
                 vals = [math.degrees(s.angles[link["joint"]]) for s in snaps]
                 link["limits"] = [min(vals), max(vals)]
     return d
+
+
+def assert_interrupted_cleanly(solver, result, out, started):
+    """What ``interrupt_cli`` returned for ``snapopt solve --solver SOLVER --out OUT``: the
+    SIGINT landed, exit 130 with one line, no solution.json and no summary line, in < 15 s."""
+    rc, stdout, stderr, signalled = result
+    assert signalled, stdout[-2000:] + stderr
+    assert rc == 130, stdout[-2000:] + stderr
+    assert len(stderr.strip().splitlines()) == 1 and "interrupted" in stderr, stderr
+    assert not (out / "solution.json").exists()
+    assert f"{solver}:" not in stdout          # no summary line: no Solution was made
+    assert time.monotonic() - started < 15
+

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 import snapopt
-from support import check_recomputation, interrupt_cli, run_cli, tiny_foot_model, write_model_toml
+from support import (assert_interrupted_cleanly, check_recomputation, interrupt_cli, run_cli, tiny_foot_model,
+                     write_model_toml)
 from snapopt.errors import InputError
 from snapopt.formulation import FZ_MIN, NG_PER, Formulation
 from snapopt.model import load_model, model_from_dict
@@ -376,15 +377,10 @@ def test_ctrl_c_during_ipopt_exits_130_and_writes_nothing(tmp_path):
     out = tmp_path / "out"
     t0 = time.monotonic()
     # -v: Ipopt's log on stdout says when it is iterating (the signal must land inside Ipopt)
-    rc, stdout, stderr, signalled = interrupt_cli(
+    result = interrupt_cli(
         "solve", "--solver", "nlp", "--model", str(model), "--motion", "walk", "--sample-time", "0.0025",
         "--max-iter", "100000", "--out", str(out), "--no-plots", "-v")
-    assert signalled, stdout[-2000:] + stderr
-    assert rc == 130, stdout[-2000:] + stderr
-    assert len(stderr.strip().splitlines()) == 1 and "interrupted" in stderr, stderr
-    assert not (out / "solution.json").exists()
-    assert "nlp:" not in stdout          # no summary line: no Solution was made
-    assert time.monotonic() - t0 < 15
+    assert_interrupted_cleanly("nlp", result, out, t0)
 
 
 def test_sigint_watch_chains_to_the_previous_handler():

@@ -9,7 +9,8 @@ import osqp
 import pytest
 
 import snapopt
-from support import check_recomputation, interrupt_cli, run_cli, tiny_foot_model, write_model_toml
+from support import (assert_interrupted_cleanly, check_recomputation, interrupt_cli, run_cli, tiny_foot_model,
+                     write_model_toml)
 from snapopt.errors import InputError
 from snapopt.model import model_from_dict
 from snapopt.problem import ANKLE_TOL, MOMENTUM_TOL, ZMP_TOL
@@ -331,16 +332,11 @@ def test_ctrl_c_during_osqp_exits_130_and_writes_nothing(tmp_path):
     out = tmp_path / "out"
     t0 = time.monotonic()
     # a first QP that takes minutes; OSQP's verbose log (stdout) says when it is iterating
-    rc, stdout, stderr, signalled = interrupt_cli(
+    result = interrupt_cli(
         "solve", "--solver", "qp", "--model", str(model), "--motion", "walk", "--out", str(out), "--no-plots",
         "--osqp-option", "max_iter=100000000", "--osqp-option", "eps_abs=1e-12",
         "--osqp-option", "eps_rel=1e-12", "--osqp-option", "verbose=true")
-    assert signalled, stdout[-2000:] + stderr
-    assert rc == 130, stdout[-2000:] + stderr
-    assert len(stderr.strip().splitlines()) == 1 and "interrupted" in stderr, stderr
-    assert not (out / "solution.json").exists()
-    assert "qp:" not in stdout           # no summary line: no Solution was made
-    assert time.monotonic() - t0 < 15
+    assert_interrupted_cleanly("qp", result, out, t0)
 
 
 def test_osqp_messages_are_kept_not_printed(walk, monkeypatch, capfd):

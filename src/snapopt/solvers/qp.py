@@ -169,6 +169,7 @@ class _Held:
 
 
 _FD_LOCK = threading.Lock()
+_FD_FILE = []     # one temporary file, reused by every QP solve (main thread only, under _FD_LOCK)
 
 
 @contextlib.contextmanager
@@ -188,15 +189,19 @@ def _c_stderr_held():
         except (OSError, ValueError, AttributeError):
             yield held
             return
-        with tempfile.TemporaryFile() as tmp:
-            os.dup2(tmp.fileno(), 2)
-            try:
-                yield held
-            finally:
-                os.dup2(saved, 2)
-                os.close(saved)
-                tmp.seek(0)
-                held.text = tmp.read().decode("utf-8", "replace")
+        if not _FD_FILE:
+            _FD_FILE.append(tempfile.TemporaryFile())
+        tmp = _FD_FILE[0]
+        tmp.seek(0)
+        tmp.truncate()
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield held
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            held.text = tmp.read().decode("utf-8", "replace")
     finally:
         _FD_LOCK.release()
 
@@ -358,8 +363,10 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
     Hfull = (Hu + sp.triu(Hu, 1).T).tocsr()
     m = 2 * ng + nx
 
-    def feasible(pt):
-        return pt.zmp <= problem.zmp_tol and pt.mom <= problem.momentum_tol and pt.ankle <= problem.ankle_tol
+    def feasible(pt, factor=1.0):
+        """Every criterion within ``factor`` times the evaluator's tolerance."""
+        return (pt.zmp <= factor * problem.zmp_tol and pt.mom <= factor * problem.momentum_tol
+                and pt.ankle <= factor * problem.ankle_tol)
 
     def bounds(pt, delta, g=None):
         g = pt.g if g is None else g
@@ -458,8 +465,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
         rec = {"iteration": it, "max_zmp_violation_m": cur.zmp, "max_momentum_violation": cur.mom,
                "max_swing_ankle_error_m": cur.ankle, "objective": cur.f, "violation_l1": cur.viol,
                "penalty": mu, "merit": cur.f + mu * cur.viol, "trust_radius": delta}
-        near[0] = (cur.zmp <= NEAR * problem.zmp_tol and cur.mom <= NEAR * problem.momentum_tol
-                   and cur.ankle <= NEAR * problem.ankle_tol)
+        near[0] = feasible(cur, NEAR)
         tol = eps[0] + eps[1]            # what the QP's answer is accurate to, per row
         qst, qits, d, y = qp(*bounds(cur, delta), q=qvec(cur, mu), **pending)
         pending.clear()
