@@ -111,6 +111,8 @@ def interrupt_cli(*args, ready=SOLVER_LINE, timeout=12.0):
             proc.kill()
             proc.wait()
     reader.join(timeout=5)
+    proc.stdout.close()
+    proc.stderr.close()
     return proc.returncode, "".join(out), err, signalled
 
 

@@ -439,7 +439,10 @@ def test_sample_time_that_does_not_divide_the_duration_warns(capsys, tmp_path):
     assert p.K == 67 and p.dt == pytest.approx(1 / 67) and len(p.warnings) == 1
     assert np.allclose(np.diff(p.t), p.dt)
     code, _, err = cli(["solve", "--sample-time", "0.015", "--out", tmp_path / "o", "--no-plots"], capsys)
-    assert code == 0 and err.count("warning: sample_time: 0.015 s does not divide") == 1
+    # named as the user wrote it: the flag on the command line, the keyword in the library
+    assert code == 0 and err.count("warning: --sample-time: 0.015 s does not divide") == 1
+    assert "warning: sample_time:" not in err
+    assert p.warnings[0].startswith("sample_time: 0.015 s")
     d = json.loads((tmp_path / "o" / "solution.json").read_text())
     assert d["sample_time"] == pytest.approx(1 / 67) and "K = 67" in d["warnings"][0]
     with warnings.catch_warnings():
@@ -591,7 +594,7 @@ def test_bench_says_which_sample_time_it_used(tmp_path, capsys):
                  "--out", str(tmp_path / "b")])
     assert code == 0
     err = capsys.readouterr().err
-    assert err.count("warning: sample_time: 0.015 s does not divide the duration 1 s") == 1
+    assert err.count("warning: --sample-times: 0.015 s does not divide the duration 1 s") == 1
     d = json.loads((tmp_path / "b" / "bench.json").read_text())
     assert list(d["scaling"]["warnings"]) == ["67"]
 

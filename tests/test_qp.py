@@ -357,3 +357,17 @@ def test_osqp_messages_are_kept_not_printed(walk, monkeypatch, capfd):
     assert sol.info["osqp_messages"] == ["ERROR in osqp_solve: Failed polishing",
                                          "ERROR in LDL_factor: Error in KKT matrix LDL factorization"]
     assert sol.feasible
+
+
+def test_no_resource_warning_at_exit():
+    """The temporary file that holds OSQP's C stderr is closed at exit (no ResourceWarning)."""
+    import subprocess
+    import sys
+    code = ("import snapopt\n"
+            "p = snapopt.Problem('paper', 'walk', sample_time=0.05)\n"
+            "print(snapopt.solve(p, solver='qp').status)\n")
+    r = subprocess.run([sys.executable, "-X", "dev", "-W", "error::ResourceWarning", "-c", code],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() in ("converged", "max_iterations", "infeasible", "failed")
+    assert "ResourceWarning" not in r.stderr and "unclosed" not in r.stderr, r.stderr

@@ -403,6 +403,7 @@ def test_a_killed_runs_staging_folder_is_removed_by_the_next_run(tmp_path):
         for p in (dead, live):
             p.kill()
             p.wait()
+            p.stdout.close()
     assert atomic.remove_dead_stages(out) == [out / live_name]       # its holder is gone now
 
 
@@ -416,12 +417,16 @@ def test_the_command_imports_light_so_an_early_ctrl_c_is_caught():
 
 
 def test_sigint_while_the_libraries_load(tmp_path):
-    """SIGINT 0.1 s after start lands while numpy/scipy load (or later): one line, exit 130."""
-    import time
+    """SIGINT as soon as the command's entry point is imported (what the console script does
+    before it calls main) lands while numpy/scipy load (or later): one line, exit 130. The
+    child says when it is there: a fixed delay can land before Python's own start-up is done
+    on a loaded machine, which would test Python, not snapopt."""
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "snapopt", "solve", "--out", str(out)],
+    code = ("import sys; from snapopt.cli import main; print('up', flush=True); "
+            "sys.exit(main(['solve', '--out', sys.argv[1]]))")
+    proc = subprocess.Popen([sys.executable, "-c", code, str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(0.1)
+    assert proc.stdout.readline().strip() == "up"
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     if proc.returncode == 0:          # pragma: no cover - a very fast machine finished first

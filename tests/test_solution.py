@@ -160,3 +160,66 @@ def test_message_none_is_empty_and_warnings_survive_loading(tmp_path):
         w.simplefilter("error")                    # loading repeats no warning ...
         back = snapopt.load_solution(tmp_path)
     assert back.problem.warnings == p.warnings and "K = 67" in p.warnings[0]   # ... but keeps them
+
+
+def _toml(name, kind):
+    from snapopt.tomlio import read_toml, resolve
+    return read_toml(resolve(name, kind))
+
+
+@pytest.mark.parametrize("model_name, motion_name", [("paper", "walk"), ("kid", "kid_walk")])
+def test_saved_definitions_hold_the_files_numbers_as_written(model_name, motion_name):
+    """motion.definition and model keep the degrees the files wrote (no radians round trip)."""
+    p = snapopt.Problem(model_name, motion_name)
+    mo, md = _toml(motion_name, "motions"), _toml(model_name, "models")
+    saved = json.loads(json.dumps(snapopt.solution.jsonable(p.motion.to_dict())))
+    for got, want in zip(saved["snapshots"], mo["snapshots"]):
+        assert got["t"] == want["t"]
+        for joint, deg in want["angles"].items():
+            assert got["angles"][joint] == deg, (joint, got["angles"][joint], deg)   # exactly
+    model = p.model.to_dict()
+    for got, want in zip(model["links"], md["links"]):
+        assert got["offset"] == want.get("offset", 0)
+        if "limits" in want:
+            assert got["limits"] == list(want["limits"]), (got["name"], got["limits"])
+    assert model["description"] == md["description"]
+
+
+def test_a_changed_angle_is_saved_as_its_new_value():
+    import dataclasses
+    import math
+    m = snapopt.load_motion("walk")
+    s0 = m.snapshots[0]
+    moved = dataclasses.replace(s0, angles={**s0.angles, "knee_sw": s0.angles["knee_sw"] + 0.01})
+    m2 = dataclasses.replace(m, snapshots=(moved,) + m.snapshots[1:])
+    got = m2.to_dict()["snapshots"][0]["angles"]["knee_sw"]
+    assert got == pytest.approx(14.76 + math.degrees(0.01), abs=1e-12)
+
+
+def test_saved_model_default_motion_is_usable_by_a_reader(tmp_path):
+    """A bundled name stays a name; a path relative to the model file is made absolute."""
+    from snapopt.tomlio import resolve
+    assert snapopt.load_model("paper").to_dict()["default_motion"] == "walk"
+    (tmp_path / "motions").mkdir()
+    motion_file = tmp_path / "motions" / "mine.toml"
+    motion_file.write_text(resolve("walk", "motions").read_text().replace('name = "walk"', 'name = "mine"'))
+    text = resolve("paper", "models").read_text().replace('default_motion = "walk"',
+                                                          'default_motion = "motions/mine.toml"')
+    (tmp_path / "robot.toml").write_text(text)
+    d = snapopt.load_model(tmp_path / "robot.toml").to_dict()
+    assert d["default_motion"] == str(motion_file.resolve())
+    assert snapopt.load_motion(d["default_motion"]).name == "mine"
+
+
+def test_errors_doc_states_the_tolerance_the_code_uses():
+    """docs/errors.md's tolerance rule is the one Problem applies (a band of 1e-6 -> 1e-8)."""
+    from pathlib import Path
+    from snapopt.motion import motion_from_dict
+    doc = (Path(__file__).parents[1] / "docs" / "errors.md").read_text()
+    assert "tol_h = min(1e-4, 1 % of the" in doc and "held to within\n  1e-8" in doc
+    assert "band + 1e-4" not in doc
+    for band in (1e-6, 1e-3, 0.02, 0.5):
+        mo = snapopt.load_motion("walk").to_dict()
+        mo["band"] = band
+        p = snapopt.Problem("paper", motion_from_dict(mo))
+        assert p.momentum_tol == pytest.approx(min(1e-4, 0.01 * band))

@@ -355,7 +355,7 @@ def run(args) -> int:
     for dt in cfg["sample_times"]:
         check_sample_time(dt, problem.motion.duration, "--sample-times", f" of motion {problem.motion.name!r}")
         try:
-            p = make_problem(problem.model, problem.motion, sample_time=dt)   # warnings kept in p.warnings
+            p = make_problem(problem.model, problem.motion, sample_time=dt, sample_time_name="--sample-times")   # warnings kept in p.warnings
         except InputError as e:
             raise InputError(f"--sample-times: {dt:g} s for motion {problem.motion.name!r}: {e}") from None
         if any(q.K == p.K for q in sizes):

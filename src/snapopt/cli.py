@@ -192,13 +192,13 @@ def load_problem(model_arg, motion_arg, sample_time=None):
     return make_problem(model, motion, sample_time=sample_time)
 
 
-def make_problem(model, motion, sample_time=None):
+def make_problem(model, motion, sample_time=None, sample_time_name="--sample-time"):
     """``Problem(model, motion)`` with its warnings kept in ``problem.warnings`` only (the
     command prints each as one ``warning:`` line, after all input is validated)."""
     from .problem import Problem
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
-        return Problem(model, motion, sample_time=sample_time)
+        return Problem(model, motion, sample_time=sample_time, sample_time_name=sample_time_name)
 
 
 def print_warnings(problem) -> None:

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError, Problems, did_you_mean, kind
-from .tomlio import read_toml, resolve
+from .tomlio import as_written_degrees, bundled_names, read_toml, resolve
 
 _MODEL_KEYS = ("name", "H", "foot", "links", "masses", "swing_ankle", "default_motion", "description")
 _FOOT_KEYS = ("heel", "toe")
@@ -38,6 +38,9 @@ class Link:
     attach: float = 1.0
     offset: float = 0.0
     limits: tuple[float, float] = (-math.pi, math.pi)
+    # the file's numbers in degrees ("offset", "limits"), kept so that a saved model holds
+    # them as written (-120, not the radians round trip -119.99999999999999)
+    written: dict | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True)
@@ -83,6 +86,7 @@ class Model:
     masses: tuple[PointMass, ...]
     swing_ankle: str
     default_motion: str | None = None
+    description: str | None = None
     source: str = "<dict>"
     raw: dict = field(default_factory=dict, repr=False, compare=False)
 
@@ -141,18 +145,36 @@ class Model:
         """The model as loaded, in file units (degrees), so a reader can redo the kinematics."""
         links = []
         for l in self.links:
+            w = l.written or {}
+            lim = w.get("limits") or (None, None)
             d = {"name": l.name, "parent": l.parent, "length": l.length, "attach": l.attach,
-                 "offset": math.degrees(l.offset)}
+                 "offset": as_written_degrees(l.offset, w.get("offset"))}
             if l.joint:
                 d["joint"] = l.joint
-                d["limits"] = [math.degrees(l.limits[0]), math.degrees(l.limits[1])]
+                d["limits"] = [as_written_degrees(l.limits[0], lim[0]), as_written_degrees(l.limits[1], lim[1])]
             links.append(d)
-        d = {"name": self.name, "H": self.H, "foot": {"heel": self.heel, "toe": self.toe},
-             "swing_ankle": self.swing_ankle, "links": links,
-             "masses": [{"name": m.name, "link": m.link, "at": m.at, "mass": m.mass} for m in self.masses]}
+        d = {"name": self.name}
+        if self.description:
+            d["description"] = self.description
+        d.update({"H": self.H, "foot": {"heel": self.heel, "toe": self.toe},
+                  "swing_ankle": self.swing_ankle, "links": links,
+                  "masses": [{"name": m.name, "link": m.link, "at": m.at, "mass": m.mass} for m in self.masses]})
         if self.default_motion:
-            d["default_motion"] = self.default_motion
+            d["default_motion"] = self.resolved_default_motion()
         return d
+
+    def resolved_default_motion(self) -> str | None:
+        """``default_motion`` as a reader of a saved model can use it: a bundled motion's name as
+        it is, a file path made absolute (a relative one is relative to the model file)."""
+        ref = self.default_motion
+        if not ref or ref in bundled_names("motions"):
+            return ref
+        path = Path(ref)
+        if not path.is_absolute() and not self.source.startswith("<"):
+            beside = Path(self.source).parent / path
+            if beside.is_file():
+                path = beside
+        return str(path.resolve())
 
 
 def load_model(name_or_path: str | Path) -> Model:
@@ -178,7 +200,7 @@ def model_from_dict(data: dict, source: str = "<dict>") -> Model:
                          "not a model file")
     pr.unknown_keys(data, _MODEL_KEYS, "")
     name = pr.string(data, "name", "")
-    pr.string(data, "description", "", required=False)
+    description = pr.string(data, "description", "", required=False)
     H = pr.number(data, "H", "", positive=True)
     default_motion = pr.string(data, "default_motion", "", required=False)
     foot = pr.table(data, "foot", "", what="[foot] with heel and toe (m from the ankle)")
@@ -239,7 +261,8 @@ def model_from_dict(data: dict, source: str = "<dict>") -> Model:
                        f"{did_you_mean(parent, sorted(set(parent_of) | {'ground'}))}")
         if None not in (lname, parent, length, offset, attach, lim):
             links.append(Link(lname, parent, joint, length, attach, math.radians(offset),
-                              (math.radians(lim[0]), math.radians(lim[1]))))
+                              (math.radians(lim[0]), math.radians(lim[1])),
+                              written={"offset": offset, "limits": lim}))
     roots = [i for i, t in raw_links if t.get("parent") == "ground"]
     if raw_links and len(roots) != 1:
         pr.add("links", "exactly one link must have parent = \"ground\" (the stance shank), "
@@ -279,7 +302,8 @@ def model_from_dict(data: dict, source: str = "<dict>") -> Model:
                f"{did_you_mean(swing, sorted(seen_links))}")
     pr.raise_if_any()
     return Model(name=name, H=H, heel=heel, toe=toe, links=tuple(links), masses=tuple(masses),
-                 swing_ankle=swing, default_motion=default_motion, source=source, raw=data)
+                 swing_ankle=swing, default_motion=default_motion, description=description,
+                 source=source, raw=data)
 
 
 def _cycle(start: str, parent_of: dict) -> list[str] | None:

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import InputError, Problems, did_you_mean, kind
-from .tomlio import read_toml, resolve
+from .tomlio import as_written_degrees, read_toml, resolve
 
 _MOTION_KEYS = ("name", "model", "description", "duration", "sample_time", "V", "band",
                 "band_absolute", "height", "interpolation", "snapshots")
@@ -18,10 +18,15 @@ MAX_SAMPLES = 100_000  # K = duration / sample_time at most
 
 @dataclass(frozen=True)
 class Snapshot:
-    """A desired posture at time ``t`` (s); ``angles`` maps joint name to angle in rad."""
+    """A desired posture at time ``t`` (s); ``angles`` maps joint name to angle in rad.
+
+    ``degrees`` keeps the numbers as a file wrote them (joint name -> degrees), so that a saved
+    definition holds ``14.76`` and not its radians round trip ``14.760000000000002``.
+    """
 
     t: float
     angles: dict
+    degrees: dict | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True)
@@ -44,6 +49,7 @@ class Motion:
     height: str = "stature"
     interpolation: str = "cubic"
     model: str | None = None
+    description: str | None = None
     source: str = "<dict>"
     raw: dict = field(default_factory=dict, repr=False, compare=False)
 
@@ -52,10 +58,13 @@ class Motion:
         d = {"name": self.name, "duration": self.duration, "sample_time": self.sample_time,
              "V": self.V, "height": self.height, "interpolation": self.interpolation,
              "band_absolute" if self.band_kind == "absolute" else "band": self.band,
-             "snapshots": [{"t": s.t, "angles": {k: math.degrees(v) for k, v in s.angles.items()}}
+             "snapshots": [{"t": s.t, "angles": {k: as_written_degrees(v, (s.degrees or {}).get(k))
+                                                 for k, v in s.angles.items()}}
                            for s in self.snapshots]}
         if self.model:
             d["model"] = self.model
+        if self.description:
+            d["description"] = self.description
         return d
 
     def check_against(self, model) -> None:
@@ -108,7 +117,7 @@ def motion_from_dict(data: dict, source: str = "<dict>", model=None) -> Motion:
                          "not a motion file")
     pr.unknown_keys(data, _MOTION_KEYS, "")
     name = pr.string(data, "name", "")
-    pr.string(data, "description", "", required=False)
+    description = pr.string(data, "description", "", required=False)
     model_name = pr.string(data, "model", "", required=False)
     duration = pr.number(data, "duration", "", positive=True)
     dt = pr.number(data, "sample_time", "", required=False, default=0.01, positive=True)
@@ -157,13 +166,14 @@ def motion_from_dict(data: dict, source: str = "<dict>", model=None) -> Motion:
         ang = pr.table(s, "angles", w, what="[snapshots.angles] of joint angles in degrees")
         if ang is None:
             continue
-        angles = {}
+        angles, degrees = {}, {}
         for k in ang:
             v = pr.number(ang, k, f"{w}.angles")
             if v is not None:
                 angles[k] = math.radians(v)
+                degrees[k] = v
         if t is not None and len(angles) == len(ang):
-            snaps.append((i, Snapshot(t, angles)))
+            snaps.append((i, Snapshot(t, angles, degrees)))
     if times_ok and len(raw_snaps) >= 2:
         ts = [s[1].get("t") for s in raw_snaps]
         if abs(ts[0]) > 1e-9 or abs(ts[-1] - duration) > 1e-9:
@@ -174,4 +184,4 @@ def motion_from_dict(data: dict, source: str = "<dict>", model=None) -> Motion:
     pr.raise_if_any()
     return Motion(name=name, duration=duration, snapshots=tuple(s for _, s in snaps), sample_time=dt,
                   V=V, band=band, band_kind=kind_, height=height, interpolation=interp,
-                  model=model_name, source=source, raw=data)
+                  model=model_name, description=description, source=source, raw=data)

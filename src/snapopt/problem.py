@@ -74,23 +74,23 @@ class Problem:
     """
 
     def __init__(self, model: Model | str, motion: Motion | str, sample_time: float | None = None,
-                 weights=None, smoothness: float = SMOOTHNESS):
+                 weights=None, smoothness: float = SMOOTHNESS, *, sample_time_name: str = "sample_time"):
         self.model = load_model(model)
         self.motion = load_motion(motion)
         self.motion.check_against(self.model)
         m = self.motion
         # checked here too: a Motion made in code (or changed with dataclasses.replace) has not
         # been through the file's validation
+        # ``sample_time_name`` is how the caller's user wrote an override (the CLI: --sample-time)
+        where = f"{m.source}: sample_time" if sample_time is None else sample_time_name
         dt = check_sample_time(m.sample_time if sample_time is None else sample_time, m.duration,
-                               "sample_time" if sample_time is not None else f"{m.source}: sample_time",
-                               f" of motion {m.name!r}")
+                               where, f" of motion {m.name!r}")
         self.K = int(round(m.duration / dt))
         self.dt = m.duration / self.K
         self.warnings: list[str] = []
         if abs(self.dt - dt) > 1e-9 * dt:
             # K = round(duration / sample_time) intervals of equal length: say so when that
             # is not the sample time asked for (a warning: the run goes on).
-            where = f"{m.source}: sample_time" if sample_time is None else "sample_time"
             self._warn(f"{where}: {dt:g} s does not divide the duration {m.duration:g} s of motion {m.name!r}; "
                        f"using {self.dt:.6g} s (K = {self.K})", SampleTimeWarning)
         self.t = np.linspace(0.0, m.duration, self.K + 1)

@@ -1,6 +1,7 @@
 """Reading TOML files and resolving bundled names, with parse errors as InputError."""
 from __future__ import annotations
 
+import math
 import os
 import sys
 from importlib import resources
@@ -54,3 +55,11 @@ def read_toml(path: Path) -> dict:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise InputError(f"{path}: TOML syntax error: {str(e).splitlines()[0]}") from None
+
+
+def as_written_degrees(rad: float, written) -> float:
+    """``rad`` in degrees: the number a file wrote (``written``, degrees) when it still is this
+    angle, so that a saved table can be diffed against its file; else ``rad`` converted."""
+    if written is not None and math.radians(written) == rad:
+        return written
+    return math.degrees(rad)

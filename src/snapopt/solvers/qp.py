@@ -30,6 +30,7 @@ See docs/backend-qp.md for the rules, the statuses and the OSQP settings.
 """
 from __future__ import annotations
 
+import atexit
 import contextlib
 import io
 import math
@@ -170,6 +171,14 @@ class _Held:
 
 _FD_LOCK = threading.Lock()
 _FD_FILE = []     # one temporary file, reused by every QP solve (main thread only, under _FD_LOCK)
+
+
+@atexit.register
+def _close_fd_file() -> None:
+    """Close the reused temporary file at exit (else Python warns of an unclosed file)."""
+    with _FD_LOCK:
+        while _FD_FILE:
+            _FD_FILE.pop().close()
 
 
 @contextlib.contextmanager
