@@ -102,33 +102,60 @@ def _momentum_dx(p: Problem, x, z, h, alpha, margin):
     return dx.reshape(len(w), m).T
 
 
+def _momentum_rows(p: Problem, x, z):
+    """dh^k/dx^k (C) and dh^k/dx^{k+1} (D), each [K, N], of h_C,y^k for k = 0..K-1, z held.
+
+    h^k = sum_i m_i((z_i - z_C) xdot_i - (x_i - x_C) zdot_i) with the forward differences of
+    eq. (37) (eq. 27 minus r_C x p_C) is linear in x^k, x^{k+1}: sum_i m_i x_i = M x_C kills
+    the x_C terms, which leaves C = -m (zeta^k/dt + zetadot^k) and D = m zeta^k/dt with
+    zeta = z - z_C and zetadot its forward difference.
+    """
+    w, dt = p.w, p.dt
+    zeta = z - (z @ w)[:, None] / w.sum()
+    D = w * zeta[:-1] / dt
+    C = -w * (zeta[:-1] / dt + (zeta[1:] - zeta[:-1]) / dt)
+    return C, D
+
+
+def _band_gap(h, b, alpha):
+    """alpha (+-b - h) where |h| > b, 0 inside the band (the projection of eq. 36 on h_C)."""
+    return np.where(h > b, b - h, np.where(h < -b, -b - h, 0.0)) * alpha
+
+
 def _momentum_dx_smooth(p: Problem, x, z, h, alpha, margin, mu):
-    """delta x that moves h_C,y by the projected gap (eq. 36 on h_C) at least cost.
+    """delta x that moves every out-of-band h_C,y^k by the projected gap (eq. 36 on h_C), at least cost.
 
     The cost is sum_i m_i (||dx_i||^2 + mu ||D2 dx_i||^2), D2 the second difference over the
     samples (dx = 0 at the fixed ends): a mass-weighted, smooth correction, close to a
-    rotation about the CM. h_C^k is linear in x^k, x^{k+1} (z held), so G is sparse and the
-    KKT system [R G^T; G 0] is banded when ordered sample by sample.
+    rotation about the CM.
+
+    Two things make the target reachable. With z held, an x-only correction barely changes
+    the angular impulse: sum_{k=0}^{K-1} delta h^k dt = -sum_i m_i sum_k dx_i^k
+    (zeta_i^{k+1} - zeta_i^{k-1}) (see _momentum_rows). So (1) only the samples outside the
+    band are constrained; the in-band ones are free to take the impulse that the
+    correction moves; and (2) the first segment h^0 (x^0 fixed -> x^1), which is not a
+    criterion, is constrained like the others: left free, it takes the impulse as a
+    position offset of x^1 whose size does not depend on dt, which the ZMP at k = 1 sees
+    as an acceleration growing as 1/dt^2 (a start jolt).
+
+    h^k is linear in x^k, x^{k+1}, so G is sparse and the KKT system [R G^T; G 0] is banded
+    when ordered sample by sample; a free row is the equation lam^k = 0.
     """
-    w, dt, m, N = p.w, p.dt, p.K - 1, len(p.w)
-    zd = (z[2:] - z[1:-1]) / dt
-    zi = z[1:-1]
-    zc = (zi @ w)[:, None] / w.sum()
-    zcd = (zd @ w)[:, None] / w.sum()
-    D = w * (zi - zc) / dt                      # d h^k / d x_i^{k+1}
-    C = -w * ((zi - zc) / dt + zd - zcd)        # d h^k / d x_i^k
-    b = p.band * (1 - margin)
-    gap = np.where(h > b, b - h, np.where(h < -b, -b - h, 0.0)) * alpha
+    w, m, N = p.w, p.K - 1, len(p.w)
+    C, D = _momentum_rows(p, x, z)                    # rows k = 0..K-1
+    h0 = physics.cm_momentum(x[:1], x[1:2], z[:1], z[1:2], w, p.dt)[:, 0]
+    hk = np.concatenate([h0, h])                      # h^0..h^{K-1}
+    gap = _band_gap(hk, p.band * (1 - margin), alpha)
+    act = gap != 0.0
     wt = w / w.mean()
-    # KKT system [R G^T; G 0] [dx; lam] = [0; gap], unknowns interleaved per sample
-    # (dx_1^k..dx_N^k, lam^k): banded with half-bandwidth 2(N+1); one solve_banded.
+    # unknowns (lam^0, dx_1^1..dx_N^1, lam^1, dx^2, lam^2, ...): half-bandwidth 2(N+1)
     B = N + 1
     bw = 2 * B
-    ab = np.zeros((2 * bw + 1, B * m))
+    size = 1 + B * m
+    ab = np.zeros((2 * bw + 1, size))
     j = np.arange(m)
-    i = np.arange(N)
-    pos = j[:, None] * B + i[None, :]                 # [m, N]
-    lam = j * B + N                                   # [m]
+    pos = 1 + j[:, None] * B + np.arange(N)[None, :]  # [m, N] dx^{j+1}
+    lam = np.concatenate([[0], 1 + j * B + N])        # [m+1] lam^k, k = 0..K-1
 
     def put(r, c, v):
         ab[bw + r - c, c] = v
@@ -140,12 +167,17 @@ def _momentum_dx_smooth(p: Problem, x, z, h, alpha, margin, mu):
     put(pos[:-1], pos[1:], -4.0 * mu * np.broadcast_to(wt, (m - 1, N)))
     put(pos[2:], pos[:-2], mu * np.broadcast_to(wt, (m - 2, N)))
     put(pos[:-2], pos[2:], mu * np.broadcast_to(wt, (m - 2, N)))
-    L = np.broadcast_to(lam[:, None], (m, N))
-    put(L, pos, C)                                    # dh^k/dx^k
-    put(pos, L, C)
-    put(L[:-1], pos[1:], D[:-1])                      # dh^k/dx^{k+1} (x^K fixed)
-    put(pos[1:], L[:-1], D[:-1])
-    rhs = np.zeros(B * m)
+    a = act[:, None]
+    Lk = np.broadcast_to(lam[1:, None], (m, N))       # rows k = 1..K-1 against dx^k
+    Ck = np.where(a[1:], C[1:], 0.0)
+    put(Lk, pos, Ck)
+    put(pos, Lk, Ck)
+    Lp = np.broadcast_to(lam[:-1, None], (m, N))      # rows k = 0..K-2 against dx^{k+1} (x^K fixed)
+    Dk = np.where(a[:-1], D[:-1], 0.0)
+    put(Lp, pos, Dk)
+    put(pos, Lp, Dk)
+    put(lam, lam, np.where(act, 0.0, 1.0))            # a free row: lam^k = 0
+    rhs = np.zeros(size)
     rhs[lam] = gap
     sol = solve_banded((bw, bw), ab, rhs, check_finite=False)
     return sol[pos]
