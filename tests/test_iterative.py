@@ -87,8 +87,11 @@ def test_paper_exact_takes_the_raw_step(walk_problem, monkeypatch):
     snapopt.solve(walk_problem, paper_exact=True, max_iter=1)
     assert seen == [False, False]
     seen.clear()
-    snapopt.solve(walk_problem, max_iter=1)
+    snapopt.solve(walk_problem, step="mass", max_iter=1)
     assert seen == [True, True]
+    seen.clear()
+    snapopt.solve(walk_problem, max_iter=1)       # the joint-space step: one capped step
+    assert seen == [True]
     step = np.full((3, 2), 0.5)
     assert np.max(orig(step, 0.2)[0]) == pytest.approx(0.2)          # capped
     assert np.max(orig(step, 0.2, cap=False)[0]) == 0.5              # raw

@@ -39,8 +39,9 @@ from ..errors import InputError
 from ..evaluate import criteria
 from ..problem import Problem
 from ..solution import Solution
+from .joint_step import objective_metric, joint_space_step
 
-DEFAULTS = dict(alpha=0.8, max_iter=100, paper_exact=False, momentum_step="smooth", smoothing_time=0.02,
+DEFAULTS = dict(alpha=0.8, max_iter=100, step="joint", paper_exact=False, momentum_step="smooth", smoothing_time=0.02,
                 vertical_weight=3.0, zmp_margin=1e-3, momentum_margin=0.05, diverge_window=8,
                 max_step_rad=0.2, verbose=False)
 _FLAGS = ("paper_exact", "verbose")
@@ -249,6 +250,9 @@ def _options(given: dict) -> dict:
         if k == "momentum_step":
             if v not in ("smooth", "paper"):
                 raise InputError(f"iterative: momentum_step must be 'smooth' or 'paper', got {v!r}")
+        elif k == "step":
+            if v not in ("joint", "mass"):
+                raise InputError(f"iterative: step must be 'joint' or 'mass', got {v!r}")
         elif k in _FLAGS:
             if not isinstance(v, (bool, np.bool_)):
                 raise InputError(f"iterative: option {k} must be True or False, got {v!r}")
@@ -266,6 +270,13 @@ def _options(given: dict) -> dict:
         raise InputError(f"iterative: option momentum_margin must be < 1 (a fraction of the band), "
                          f"got {o['momentum_margin']!r}")
     o["max_iter"] = int(o["max_iter"])
+    mass_only = [k for k in ("paper_exact", "momentum_step") if k in given and given[k] not in (None, False)
+                 and (k != "momentum_step" or given[k] != "smooth")]
+    if mass_only and given.get("step") is None:
+        o["step"] = "mass"      # the paper's raw update or its momentum step: the paper's mass-space scheme
+    elif mass_only and o["step"] == "joint":
+        raise InputError(f"iterative: option {mass_only[0]} applies to step='mass' (the paper's per-mass step), "
+                         f"not step='joint'")
     return o
 
 
@@ -287,6 +298,7 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
     worse = 0
     it = 0
     alpha = o["alpha"]
+    H = objective_metric(p) if o["step"] == "joint" else None     # the objective's metric, fixed per problem
     while True:
         x, z = physics.mass_positions(p.kin, q)
         zv, hv, Fz, mMy, h = _violations(p, x, z)
@@ -319,31 +331,42 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
         if it >= o["max_iter"]:
             break
         it += 1
-        # balance adaptation (eqs. 12-24)
-        dx = _balance_dx(p, x, z, Fz, mMy, alpha, o["zmp_margin"])
-        step, bad = _bounded(_joint_step(p, q, dx, o["paper_exact"], o["vertical_weight"]), o["max_step_rad"],
-                             cap=not o["paper_exact"])
-        if bad:
-            status, message = "failed", f"balance step exploded at iteration {it} ({bad})"
-            break
-        # momentum adaptation (eqs. 25-41), from the updated positions
-        q1 = q.copy()
-        q1[1:-1] += step
-        x, z = physics.mass_positions(p.kin, q1)
-        h = physics.momentum_trajectory(x, z, p.w, p.dt)
-        if o["momentum_step"] == "paper":
-            dx = _momentum_dx(p, x, z, h, alpha, o["momentum_margin"])
-        else:
-            dx = _momentum_dx_smooth(p, x, z, h, alpha, o["momentum_margin"],
-                                         (o["smoothing_time"] / p.dt) ** 4)
-        step2, bad = _bounded(_joint_step(p, q1, dx, o["paper_exact"], o["vertical_weight"]), o["max_step_rad"],
-                              cap=not o["paper_exact"])
-        if bad:
-            status, message = "failed", f"momentum step exploded at iteration {it} ({bad})"
-            break
-        q1[1:-1] += step2
-        if not o["paper_exact"]:
+        if o["step"] == "joint":
+            # both criteria and the ankle task in one projection in joint space (joint_step.py)
+            step, bad = _bounded(joint_space_step(p, q, alpha, o["zmp_margin"], o["momentum_margin"], H),
+                                 o["max_step_rad"])
+            if bad:
+                status, message = "failed", f"joint-space step exploded at iteration {it} ({bad})"
+                break
+            q1 = q.copy()
+            q1[1:-1] += step
             q1 = np.clip(q1, p.limits[:, 0], p.limits[:, 1])
+        else:
+            # balance adaptation (eqs. 12-24)
+            dx = _balance_dx(p, x, z, Fz, mMy, alpha, o["zmp_margin"])
+            step, bad = _bounded(_joint_step(p, q, dx, o["paper_exact"], o["vertical_weight"]), o["max_step_rad"],
+                                 cap=not o["paper_exact"])
+            if bad:
+                status, message = "failed", f"balance step exploded at iteration {it} ({bad})"
+                break
+            # momentum adaptation (eqs. 25-41), from the updated positions
+            q1 = q.copy()
+            q1[1:-1] += step
+            x, z = physics.mass_positions(p.kin, q1)
+            h = physics.momentum_trajectory(x, z, p.w, p.dt)
+            if o["momentum_step"] == "paper":
+                dx = _momentum_dx(p, x, z, h, alpha, o["momentum_margin"])
+            else:
+                dx = _momentum_dx_smooth(p, x, z, h, alpha, o["momentum_margin"],
+                                             (o["smoothing_time"] / p.dt) ** 4)
+            step2, bad = _bounded(_joint_step(p, q1, dx, o["paper_exact"], o["vertical_weight"]), o["max_step_rad"],
+                                  cap=not o["paper_exact"])
+            if bad:
+                status, message = "failed", f"momentum step exploded at iteration {it} ({bad})"
+                break
+            q1[1:-1] += step2
+            if not o["paper_exact"]:
+                q1 = np.clip(q1, p.limits[:, 0], p.limits[:, 1])
         q = q1
     info = {"reported_iteration": it}
     if status != "converged" and best_it != it and np.all(np.isfinite(best_q)):
