@@ -114,7 +114,11 @@ def test_hard_problem_ends_honestly(case, tmp_path, capsys):
     out = tmp_path / "out"
     code = main(["solve", flag, str(path), "--out", str(out)])
     stdout, err = capsys.readouterr()
-    assert err == ""                    # no warnings or tracebacks on stderr
+    # no tracebacks on stderr; the only warning allowed says that the motion's momentum
+    # impulse cannot fit the band (the walk's cannot fit a band of 1e-6)
+    lines = err.splitlines()
+    assert all(line.startswith("warning: ") and line.endswith("(ill-posed)") for line in lines), err
+    assert len(lines) == (case == "band_1e-6") or case == "violent_motion"
     d = strict_json(out / "solution.json")
     assert d["status"] in stdout
     if infeasible:
@@ -168,8 +172,9 @@ def test_converged_but_foot_would_leave_the_ground_is_failed(walk_problem):
 
 
 def test_iterative_divergence_stops_failed(walk_problem):
-    """A step size far too large makes the scheme diverge: it stops early with "failed"."""
-    sol = snapopt.solve(walk_problem, solver="iterative", alpha=5.0, max_iter=100)
+    """A step size far too large makes the scheme diverge: it stops early with "failed".
+    (The joint step's backtracking rescues alpha = 5, so it is switched off here.)"""
+    sol = snapopt.solve(walk_problem, solver="iterative", alpha=5.0, max_iter=100, backtrack=0)
     assert sol.status == "failed", sol.message
     assert sol.iterations < 100
     assert any(w in sol.message for w in ("diverg", "exploded")), sol.message
@@ -185,14 +190,20 @@ def test_iterative_divergence_stops_failed(walk_problem):
     assert sol.metrics["max_zmp_violation_m"] < sol.history[-1]["max_zmp_violation_m"]
 
 
-def test_iterative_on_a_too_fine_grid_reports_no_worse_than_the_start():
-    """At dt = 2 ms the scheme diverges (README, known limitations); what it reports is never
-    worse than the interpolated trajectory it started from."""
-    p = snapopt.Problem("paper", "walk", sample_time=0.002)
-    sol = snapopt.solve(p, solver="iterative")
+def test_iterative_divergence_reports_no_worse_than_the_start(walk_problem):
+    """What a diverged run reports is never worse than the interpolated trajectory it started from."""
+    sol = snapopt.solve(walk_problem, solver="iterative", alpha=5.0, step="mass")
     assert sol.status == "failed" and not sol.feasible
     assert sol.metrics["max_zmp_violation_m"] <= sol.initial["metrics"]["max_zmp_violation_m"] + 1e-12
     assert sol.metrics["min_normal_force_N"] > 0
+
+
+@pytest.mark.parametrize("step", ["joint", "mass"])
+def test_iterative_on_a_fine_grid_converges(step):
+    """At dt = 2 ms (once a divergence: the momentum step put an impulse into the first segment)."""
+    p = snapopt.Problem("paper", "walk", sample_time=0.002)
+    sol = snapopt.solve(p, solver="iterative", step=step)
+    assert sol.status == "converged" and sol.feasible and sol.iterations <= 15
 
 
 # ---------------------------------------------------------------- atomic writes

@@ -21,6 +21,7 @@ EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_INFEASIBLE, EXIT_INTERRUPT = 0, 1, 2, 3
 SOLVER_FLAGS = {
     "paper_exact": ("--paper-exact", ("iterative",)),
     "momentum_step": ("--momentum-step", ("iterative",)),
+    "step": ("--step", ("iterative",)),
     "warm_start": ("--warm-start", ("nlp",)),
     "ipopt_options": ("--ipopt-option", ("nlp",)),
     "osqp_options": ("--osqp-option", ("qp",)),
@@ -70,6 +71,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="iterative: the paper's raw theta += J^+ dx (no swing-ankle task, no limits, no step cap)")
     s.add_argument("--momentum-step", choices=("smooth", "paper"), default=None,
                    help="iterative: smooth (default) or paper, the momentum step of eqs. 34-40 as written")
+    s.add_argument("--step", choices=("joint", "mass"), default=None,
+                   help="iterative: joint (default), one minimum-norm projection in joint space, or mass, "
+                        "the paper's per-mass step then theta += J^+ dx")
     s.add_argument("--warm-start", default=None, help="nlp: reference (default) or iterative")
     s.add_argument("--ipopt-option", action="append", metavar="KEY=VALUE", help="nlp: an Ipopt option (repeatable)")
     s.add_argument("--osqp-option", action="append", metavar="KEY=VALUE", help="qp: an OSQP setting (repeatable)")
@@ -119,6 +123,7 @@ def prepare_out(path) -> Path:
 def flag_options(args) -> dict:
     """The solver options the command line gives (keyword -> value), ``--max-iter`` checked."""
     given = {"paper_exact": args.paper_exact or None, "momentum_step": getattr(args, "momentum_step", None),
+             "step": getattr(args, "step", None),
              "warm_start": args.warm_start,
              "ipopt_options": _kv(args.ipopt_option, "--ipopt-option") or None,
              "osqp_options": _kv(args.osqp_option, "--osqp-option") or None}

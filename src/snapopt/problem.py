@@ -23,6 +23,11 @@ class GroundWarning(UserWarning):
     """The reference swing ankle dips below the ground (z < 0) by more than GROUND_TOL."""
 
 
+class ImpulseWarning(UserWarning):
+    """The reference's angular-momentum impulse |sum_k h^k dt| exceeds band x duration: no
+    correction that holds the end postures can bring h_C,y inside the band without a jolt."""
+
+
 class SampleTimeWarning(UserWarning):
     """The sample time asked for does not divide the duration; the one used is said."""
 
@@ -125,6 +130,13 @@ class Problem:
             self.scale = 1.0
         self.band_n = m.band                   # in reported units (h_n or kg m^2/s)
         self.band = m.band * self.scale        # kg m^2/s on h_C,y
+        self.impulse_n, self.ill_posed = self._impulse()
+        if self.ill_posed:
+            unit = "s" if m.band_kind == "normalized" else "kg m^2"
+            self._warn(f"{m.source}: snapshots: the reference's momentum impulse |sum h_n dt| = {abs(self.impulse_n):.3g} "
+                       f"{unit} exceeds band x duration = {self.band_n * m.duration:.3g} {unit}: with the end postures "
+                       f"fixed, a correction of the masses' x alone (the paper's scheme) barely changes it, so h_n cannot "
+                       f"stay inside the band without an impulsive start or large vertical motion (ill-posed)", ImpulseWarning)
         # feasibility tolerances: 1e-4 (m, band units), or 1 % of a smaller foot or band
         self.zmp_tol = min(ZMP_TOL, 0.01 * (self.model.heel + self.model.toe))
         self.momentum_tol = min(MOMENTUM_TOL, 0.01 * self.band_n)
@@ -136,6 +148,19 @@ class Problem:
         self.smoothness = float(smoothness)
         if not math.isfinite(self.smoothness) or self.smoothness < 0:
             raise InputError(f"smoothness: must be a finite number >= 0 (s^4), got {smoothness!r}")
+
+    def _impulse(self) -> tuple[float, bool]:
+        """The reference's impulse sum_{k=0}^{K-1} h_n^k dt (forward differences, eq. 37) and
+        whether it exceeds band x duration, the most that h_n inside the band can carry.
+
+        With z held and x^0, x^K fixed, sum_k delta h^k dt = -sum_i m_i sum_k delta x_i^k
+        (zeta_i^{k+1} - zeta_i^{k-1}), zeta = z - z_C: an x-only correction moves the
+        impulse only through the slow change of the masses' heights about the CM.
+        """
+        x, z = physics.mass_positions(self.kin, self.q_ref)
+        h = physics.cm_momentum(x[:-1], x[1:], z[:-1], z[1:], self.w, self.dt)[:, 0]
+        impulse = float(np.sum(h) * self.dt / self.scale)
+        return impulse, abs(impulse) > self.band_n * self.motion.duration
 
     def _warn(self, msg: str, category) -> None:
         """Keep ``msg`` in ``warnings`` (and so in solution.json) and issue it."""

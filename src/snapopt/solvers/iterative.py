@@ -43,7 +43,7 @@ from .joint_step import objective_metric, joint_space_step
 
 DEFAULTS = dict(alpha=0.8, max_iter=100, step="joint", paper_exact=False, momentum_step="smooth", smoothing_time=0.02,
                 vertical_weight=3.0, zmp_margin=1e-3, momentum_margin=0.05, diverge_window=8,
-                max_step_rad=0.2, verbose=False)
+                max_step_rad=0.2, backtrack=4, verbose=False)
 _FLAGS = ("paper_exact", "verbose")
 EXPLODE = 50.0  # a step over EXPLODE * max_step_rad means the linear systems blew up
 
@@ -81,8 +81,16 @@ def _balance_dx(p: Problem, x, z, Fz, mMy, alpha, margin):
     return dx.reshape(len(p.w), m).T
 
 
+SINGULAR = 1e-9  # a diagonal entry of eq. (39) below this (in 1/s, times m) makes A_i singular
+
+
 def _momentum_dx(p: Problem, x, z, h, alpha, margin):
-    """delta x of eq. (40): the upper-bidiagonal A_i of eq. (39) (corrected eq. 38) for every mass."""
+    """delta x of eq. (40): the upper-bidiagonal A_i of eq. (39) (corrected eq. 38) for every mass.
+
+    The diagonal of A_i is -zdot_i^k - z_i^k/dt, zero for a mass that stays at the stance
+    ankle (z = 0): that A_i is singular and the mass cannot carry its share of delta v. Such
+    a mass is held (delta x_i = 0); returns (delta x [K-1, N], held [N] bool).
+    """
     w = p.w
     xd = (x[2:] - x[1:-1]) / p.dt
     zd = (z[2:] - z[1:-1]) / p.dt
@@ -93,6 +101,10 @@ def _momentum_dx(p: Problem, x, z, h, alpha, margin):
     dv = _projection(rcpc - b, rcpc + b, hO, w, alpha)  # eq. (36)
     c = -zd - zi / p.dt
     d = zi / p.dt
+    held = np.any(np.abs(c) * p.dt < SINGULAR * max(p.model.H, 1e-9), axis=0)
+    c = np.where(held, 1.0, c)                         # A_i = I, right-hand side 0: delta x_i = 0
+    d = np.where(held, 0.0, d)
+    dv = np.where(held, 0.0, dv)
     m = p.K - 1
     ab = np.zeros((2, m * len(w)))
     up = d.copy()
@@ -100,7 +112,7 @@ def _momentum_dx(p: Problem, x, z, h, alpha, margin):
     ab[0, 1:] = up.T.ravel()[:-1]
     ab[1] = c.T.ravel()
     dx = solve_banded((0, 1), ab, dv.T.ravel(), check_finite=False)
-    return dx.reshape(len(w), m).T
+    return dx.reshape(len(w), m).T, held
 
 
 def _momentum_rows(p: Problem, x, z):
@@ -228,6 +240,32 @@ def _joint_step(p: Problem, q, dx, paper_exact: bool, vertical_weight: float = 0
     return step
 
 
+def _score(p: Problem, zv, hv) -> float:
+    """Both violations in one number: the largest ZMP violation per foot length plus the
+    largest momentum violation per band width."""
+    return (float(zv.max()) / max(p.model.toe + p.model.heel, 1e-9)
+            + float(hv.max()) / max(p.band_n, 1e-12))
+
+
+def _backtrack(p: Problem, q, step, score, tries: int):
+    """q + t step (t = 1, 1/2, ..., 2^-tries, limits clipped), the first t whose violation
+    score is below ``score``; the smallest t if none is. The step is a linearisation: far
+    from feasible (a ZMP tens of mm outside the foot) the full step can overshoot."""
+    t = 1.0
+    for i in range(tries + 1):
+        q1 = q.copy()
+        q1[1:-1] += t * step
+        q1 = np.clip(q1, p.limits[:, 0], p.limits[:, 1])
+        if i == tries:
+            break
+        x, z = physics.mass_positions(p.kin, q1)
+        zv, hv = _violations(p, x, z)[:2]
+        if _score(p, zv, hv) < score:
+            break
+        t *= 0.5
+    return q1
+
+
 def _bounded(step, limit, cap=True):
     """Scale a joint step down to ``limit`` rad at most (unless not ``cap``: paper_exact takes
     the raw step); report one that is non-finite or absurd (over EXPLODE * limit) either way."""
@@ -257,9 +295,9 @@ def _options(given: dict) -> dict:
             if not isinstance(v, (bool, np.bool_)):
                 raise InputError(f"iterative: option {k} must be True or False, got {v!r}")
             o[k] = bool(v)
-        elif k == "max_iter":
+        elif k in ("max_iter", "backtrack"):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
-                raise InputError(f"iterative: option max_iter must be an integer >= 0, got {v!r}")
+                raise InputError(f"iterative: option {k} must be an integer >= 0, got {v!r}")
         elif isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
             raise InputError(f"iterative: option {k} must be a finite number >= 0, got {v!r}")
     if o["alpha"] <= 0:
@@ -270,6 +308,7 @@ def _options(given: dict) -> dict:
         raise InputError(f"iterative: option momentum_margin must be < 1 (a fraction of the band), "
                          f"got {o['momentum_margin']!r}")
     o["max_iter"] = int(o["max_iter"])
+    o["backtrack"] = int(o["backtrack"])
     mass_only = [k for k in ("paper_exact", "momentum_step") if k in given and given[k] not in (None, False)
                  and (k != "momentum_step" or given[k] != "smooth")]
     if mass_only and given.get("step") is None:
@@ -299,11 +338,12 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
     it = 0
     alpha = o["alpha"]
     H = objective_metric(p) if o["step"] == "joint" else None     # the objective's metric, fixed per problem
+    held = np.zeros(len(p.w), bool)    # masses whose A_i of eq. (39) was singular (paper step)
     while True:
         x, z = physics.mass_positions(p.kin, q)
         zv, hv, Fz, mMy, h = _violations(p, x, z)
         zmax, hmax = float(zv.max()), float(hv.max())
-        score = zmax / max(p.model.toe + p.model.heel, 1e-9) + hmax / max(p.band_n, 1e-12)
+        score = _score(p, zv, hv)
         history.append({"iteration": it, "max_zmp_violation_m": zmax, "max_momentum_violation": hmax,
                         "objective": p.objective(q)})
         if o["verbose"]:
@@ -338,9 +378,7 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
             if bad:
                 status, message = "failed", f"joint-space step exploded at iteration {it} ({bad})"
                 break
-            q1 = q.copy()
-            q1[1:-1] += step
-            q1 = np.clip(q1, p.limits[:, 0], p.limits[:, 1])
+            q1 = _backtrack(p, q, step, score, o["backtrack"])
         else:
             # balance adaptation (eqs. 12-24)
             dx = _balance_dx(p, x, z, Fz, mMy, alpha, o["zmp_margin"])
@@ -355,7 +393,8 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
             x, z = physics.mass_positions(p.kin, q1)
             h = physics.momentum_trajectory(x, z, p.w, p.dt)
             if o["momentum_step"] == "paper":
-                dx = _momentum_dx(p, x, z, h, alpha, o["momentum_margin"])
+                dx, held_now = _momentum_dx(p, x, z, h, alpha, o["momentum_margin"])
+                held |= held_now
             else:
                 dx = _momentum_dx_smooth(p, x, z, h, alpha, o["momentum_margin"],
                                              (o["smoothing_time"] / p.dt) ** 4)
@@ -369,6 +408,17 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
                 q1 = np.clip(q1, p.limits[:, 0], p.limits[:, 1])
         q = q1
     info = {"reported_iteration": it}
+    if status != "converged" and getattr(p, "ill_posed", False):
+        message = (message + "; " if message else "") + (
+            f"ill-posed: the reference's momentum impulse |sum h_n dt| = {abs(p.impulse_n):.3g} exceeds "
+            f"band x duration = {p.band_n * p.motion.duration:.3g}, which no correction of the masses' x "
+            f"can fix without an impulsive start")
+    if held.any():
+        names = [n for n, hd in zip(p.model.mass_names, held) if hd]
+        info["held_masses"] = names
+        message = (message + "; " if message else "") + (
+            f"momentum_step='paper': A_i of eq. (39) is singular for {', '.join(names)} (z = 0 at the stance "
+            f"ankle), so that mass was held in x by the momentum step")
     if status != "converged" and best_it != it and np.all(np.isfinite(best_q)):
         # Not converged: hand back the least-violating iterate, not the last one (after a
         # divergence the last can be far worse than the start).

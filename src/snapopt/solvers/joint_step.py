@@ -19,14 +19,17 @@ with H the Hessian of the reported objective, sum_k ||W dtheta^k||^2 + lambda su
 
 Both criteria are linearised through the positions: d/dtheta = sum_i d/dx_i J_x,i +
 d/dz_i J_z,i, with J from physics.jacobians (computed once per step). The KKT system is
-one sparse LU (scipy.sparse.linalg.splu); a joint that would leave its limits is frozen
-at the limit and the system solved again (at most three times).
+one banded solve (scipy.linalg.solve_banded): every unknown and every row belongs to a
+sample, and ordered by sample the KKT matrix has a half-bandwidth of about 2(n + 4) + n
+whatever K is (a general sparse LU, SuperLU, was 5-10x slower on it at K = 100). A joint
+that would leave its limits is frozen at the limit and the system solved again (at most
+three times).
 """
 from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.linalg import splu
+from scipy.linalg import solve_banded
 
 from .. import physics
 from ..problem import Problem
@@ -35,14 +38,14 @@ REG = 1e-10      # the KKT's (2,2) block: keeps it regular if frozen joints cost
 MAX_FREEZE = 3   # solves with newly frozen joints
 
 
-def objective_metric(p: Problem) -> sp.csc_matrix:
+def objective_metric(p: Problem) -> sp.coo_matrix:
     """H = W^2 (x) I + lambda D2^T D2 / dt^4 over the interior samples' angles, [(K-1) n]^2."""
     m, n = p.K - 1, p.n
     D2 = sp.diags([np.ones(m - 1), -2 * np.ones(m), np.ones(m - 1)], [-1, 0, 1], shape=(m, m)) if m > 1 \
         else sp.identity(m) * -2.0
     S = (D2.T @ D2) * (p.smoothness / p.dt**4)
     H = sp.kron(S, sp.identity(n)) + sp.kron(sp.identity(m), sp.diags(p.weights**2 + 1e-9))
-    return H.tocsc()
+    return H.tocsr().tocoo()   # each entry once
 
 
 def _zmp_rows(p: Problem, x, z, Jx, Jz, alpha, margin):
@@ -93,19 +96,34 @@ def _momentum_rows(p: Problem, x, z, Jx, Jz, alpha, margin):
     return k, blocks, gap[act]
 
 
+def _solve_by_sample(r, c, v, key, rhs):
+    """Solve the symmetric system given by its entries (r, c, v) (each pair once) as a banded
+    system, unknowns and rows ordered by their sample ``key``."""
+    order = np.argsort(key, kind="stable")
+    inv = np.empty_like(order)
+    inv[order] = np.arange(len(order))
+    r, c = inv[r], inv[c]
+    bw = int(np.max(np.abs(r - c)))
+    ab = np.zeros((2 * bw + 1, len(key)))
+    ab[bw + r - c, c] = v
+    u = solve_banded((bw, bw), ab, rhs[order], check_finite=False)
+    return u[inv]
+
+
 def joint_space_step(p: Problem, q, alpha: float, zmp_margin: float, momentum_margin: float, H=None):
     """delta theta [K-1, n] of one projection (module docstring); ``H`` from objective_metric if cached."""
     K, n = p.K, p.n
     m = K - 1
     x, z = physics.mass_positions(p.kin, q)
     Jx, Jz = physics.jacobians(p.kin, q, p.kin.B)                  # [K+1, N, n], once per step
-    rows, cols, vals, rhs = [], [], [], []
+    rows, cols, vals, rhs, keys = [], [], [], [], []
     nrow = 0
 
     def add(ks, offsets, blocks, target):
         """Rows whose block j sits at sample ks + offsets[j]; fixed end samples dropped."""
         nonlocal nrow
         r = nrow + np.arange(len(ks))
+        keys.append(ks + 0.5 * (offsets[0] + offsets[-1]) + 0.25)   # ordered after the angles of ks
         for j, off in enumerate(offsets):
             s = ks + off
             keep = (s >= 1) & (s <= K - 1)
@@ -125,21 +143,31 @@ def joint_space_step(p: Problem, q, alpha: float, zmp_margin: float, momentum_ma
     ks = np.arange(1, K)
     add(ks, (0,), Ja[:, 0][:, None, :], ea[:, 0])
     add(ks, (0,), Ja[:, 1][:, None, :], ea[:, 1])
-    A = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(nrow, m * n))
+    ar, ac, av = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
     b = np.concatenate(rhs)
+    row_key = np.concatenate(keys)
+    var_key = np.repeat(np.arange(1, K), n).astype(float)
     H = objective_metric(p) if H is None else H
     qi = q[1:-1].ravel()
+    nv = m * n
     lo, hi = np.tile(p.limits[:, 0], m), np.tile(p.limits[:, 1], m)
-    frozen = np.zeros(m * n, bool)
-    target = np.zeros(m * n)
+    frozen = np.zeros(nv, bool)
+    target = np.zeros(nv)
     for _ in range(MAX_FREEZE + 1):
         f = np.flatnonzero(frozen)
-        E = sp.csc_matrix((np.ones(len(f)), (np.arange(len(f)), f)), shape=(len(f), m * n))
-        C = sp.vstack([A, E]).tocsc()
-        nc = C.shape[0]
-        KKT = sp.bmat([[H, C.T], [C, -REG * sp.identity(nc)]], format="csc")
-        sol = splu(KKT).solve(np.concatenate([np.zeros(m * n), b, target[f]]))
-        step = sol[:m * n]
+        fr = nrow + np.arange(len(f))            # rows dtheta_f = target_f
+        nc = nrow + len(f)
+        cr = np.concatenate([ar, fr]) + nv       # constraint rows, after the angles
+        cc = np.concatenate([ac, f])
+        cv = np.concatenate([av, np.ones(len(f))])
+        diag = nv + np.arange(nc)
+        # [H C^T; C -REG I]
+        r = np.concatenate([H.row, cr, cc, diag])
+        c = np.concatenate([H.col, cc, cr, diag])
+        v = np.concatenate([H.data, cv, cv, np.full(nc, -REG)])
+        sol = _solve_by_sample(r, c, v, np.concatenate([var_key, row_key, var_key[f] + 0.25]),
+                               np.concatenate([np.zeros(nv), b, target[f]]))
+        step = sol[:nv]
         new = qi + step
         over = ((new > hi) | (new < lo)) & ~frozen
         if not over.any():

@@ -1,0 +1,192 @@
+"""The iterative scheme's numerics: the impulse invariant, the linearisations, convergence on
+every grid against the NLP, the paper's step with a singular A_i, the ill-posed warning."""
+import dataclasses
+import tomllib
+import warnings
+from importlib.resources import files
+
+import numpy as np
+import pytest
+
+import snapopt
+from snapopt import physics
+from snapopt.model import model_from_dict
+from snapopt.problem import ImpulseWarning
+from snapopt.solvers import iterative, joint_step
+
+
+def _h_all(p, x, z):
+    """h_C,y^k for k = 0..K-1 (forward differences), [K]."""
+    return physics.cm_momentum(x[:-1], x[1:], z[:-1], z[1:], p.w, p.dt)[:, 0]
+
+
+def _max_acc(p, q):
+    return float(np.max(np.abs((q[2:] - 2 * q[1:-1] + q[:-2]) / p.dt**2)))
+
+
+@pytest.fixture(scope="module")
+def kid_problem():
+    return snapopt.Problem("kid", "kid_walk")
+
+
+@pytest.mark.parametrize("model, motion", [("paper", "walk"), ("kid", "kid_walk")])
+def test_impulse_invariant_on_a_random_dx(model, motion):
+    """sum_k delta h^k dt = -sum_i m_i sum_k dx_i^k (zeta_i^{k+1} - zeta_i^{k-1}), z held, ends fixed."""
+    p = snapopt.Problem(model, motion)
+    x, z = physics.mass_positions(p.kin, p.q_ref)
+    dx = np.zeros_like(x)
+    dx[1:-1] = np.random.default_rng(7).normal(scale=0.01, size=(p.K - 1, len(p.w)))
+    change = np.sum(_h_all(p, x + dx, z) - _h_all(p, x, z)) * p.dt
+    zeta = z - (z @ p.w)[:, None] / p.w.sum()
+    predicted = -np.sum(p.w * dx[1:-1] * (zeta[2:] - zeta[:-2]))
+    assert change == pytest.approx(predicted, rel=1e-9, abs=1e-15)
+    # and it is small: the same dx moves single samples by far more than the impulse
+    assert abs(change) < 0.05 * np.sum(np.abs(_h_all(p, x + dx, z) - _h_all(p, x, z))) * p.dt
+
+
+def test_momentum_rows_are_the_exact_linearisation(walk_problem):
+    """h^k is linear in x (z held): C and D reproduce the change for any dx."""
+    p = walk_problem
+    x, z = physics.mass_positions(p.kin, p.q_ref)
+    C, D = iterative._momentum_rows(p, x, z)
+    dx = np.random.default_rng(1).normal(scale=0.01, size=x.shape)
+    want = _h_all(p, x + dx, z) - _h_all(p, x, z)
+    got = np.sum(C * dx[:-1] + D * dx[1:], axis=1)
+    np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12)
+
+
+def _rows_dense(p, k, blocks, offsets):
+    A = np.zeros((len(k), p.K + 1, p.n))
+    for j, off in enumerate(offsets):
+        A[np.arange(len(k)), k + off] = blocks[:, j]
+    return A
+
+
+@pytest.mark.parametrize("which", ["zmp", "momentum"])
+def test_joint_step_rows_match_finite_differences(walk_problem, which):
+    """The joint step's linearised ZMP-moment and momentum rows against central differences."""
+    p = walk_problem
+    q = p.q_ref
+    x, z = physics.mass_positions(p.kin, q)
+    Jx, Jz = physics.jacobians(p.kin, q, p.kin.B)
+    if which == "zmp":
+        k, blocks, _ = joint_step._zmp_rows(p, x, z, Jx, Jz, 0.8, 1e-3)
+        offsets = (-1, 0, 1)
+    else:
+        k, blocks, _ = joint_step._momentum_rows(p, x, z, Jx, Jz, 0.8, 0.05)
+        offsets = (0, 1)
+    assert len(k) > 5
+    A = _rows_dense(p, k, blocks, offsets)
+    d = np.random.default_rng(3).normal(size=q.shape)
+    d[[0, -1]] = 0.0
+    eps = 1e-6
+
+    def value(qq):
+        xx, zz = physics.mass_positions(p.kin, qq)
+        if which == "momentum":
+            return _h_all(p, xx, zz)[k]
+        Fz, mMy = physics.zmp_moment(xx[:-2], xx[1:-1], xx[2:], zz[:-2], zz[1:-1], zz[2:], p.w, p.dt)
+        Fz, mMy = Fz[k - 1, 0], mMy[k - 1, 0]
+        bound = np.where(_r0 > 0, p.zmp_upper[k] - 1e-3, p.zmp_lower[k] + 1e-3)
+        return mMy - bound * Fz
+
+    if which == "zmp":
+        Fz, mMy = physics.zmp_moment(x[:-2], x[1:-1], x[2:], z[:-2], z[1:-1], z[2:], p.w, p.dt)
+        _r0 = mMy[k - 1, 0] - (p.zmp_upper[k] - 1e-3) * Fz[k - 1, 0]
+    fd = (value(q + eps * d) - value(q - eps * d)) / (2 * eps)
+    lin = np.einsum("rkn,kn->r", A, d)
+    np.testing.assert_allclose(lin, fd, rtol=1e-5, atol=1e-6 * np.max(np.abs(fd)))
+
+
+def test_default_is_the_joint_step_and_mass_options_choose_the_mass_step(walk_problem):
+    assert iterative.DEFAULTS["step"] == "joint"
+    assert iterative._options({})["step"] == "joint"
+    assert iterative._options({"paper_exact": True})["step"] == "mass"
+    assert iterative._options({"momentum_step": "paper"})["step"] == "mass"
+    with pytest.raises(snapopt.InputError, match="applies to step='mass'"):
+        snapopt.solve(walk_problem, step="joint", momentum_step="paper")
+    with pytest.raises(snapopt.InputError, match="step must be 'joint' or 'mass'"):
+        snapopt.solve(walk_problem, step="both")
+
+
+DTS_FAST = [0.01, 0.005]
+DTS_SLOW = [0.0025, 0.001, 0.0005]
+
+
+def _check_against_nlp(model, motion, dt, step):
+    p = snapopt.Problem(model, motion, sample_time=dt)
+    s = snapopt.solve(p, solver="iterative", step=step)
+    assert s.status == "converged" and s.feasible
+    assert s.iterations <= 15
+    ref = snapopt.solve(p, solver="nlp")
+    assert ref.feasible
+    # no start jolt: the largest joint acceleration at most twice the optimum's
+    assert _max_acc(p, s.q) <= 2.0 * _max_acc(p, ref.q)
+    return s, ref
+
+
+@pytest.mark.parametrize("dt", DTS_FAST)
+@pytest.mark.parametrize("model, motion", [("paper", "walk"), ("kid", "kid_walk")])
+def test_converges_without_jolt(model, motion, dt):
+    s, ref = _check_against_nlp(model, motion, dt, "joint")
+    # the joint-space step stays close to the optimum (issue target: <= 2x on walk, <= 3x on every motion)
+    assert s.metrics["objective"] <= (2.0 if motion == "walk" else 3.0) * ref.metrics["objective"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("dt", DTS_SLOW)
+@pytest.mark.parametrize("model, motion", [("paper", "walk"), ("kid", "kid_walk")])
+def test_converges_without_jolt_on_fine_grids(model, motion, dt):
+    s, ref = _check_against_nlp(model, motion, dt, "joint")
+    assert s.metrics["objective"] <= (2.0 if motion == "walk" else 3.0) * ref.metrics["objective"]
+
+
+@pytest.mark.parametrize("dt", [0.01, 0.0025])
+def test_mass_step_converges_on_fine_grids_too(dt):
+    """The paper's per-mass step with the impulse-respecting momentum step: no failure at 2.5 ms."""
+    p = snapopt.Problem("paper", "walk", sample_time=dt)
+    s = snapopt.solve(p, step="mass")
+    assert s.status == "converged" and s.feasible and s.iterations <= 15
+
+
+def _kid_with_ankle_mass(mass):
+    d = tomllib.loads((files("snapopt") / "data/models/kid.toml").read_text())
+    d["masses"].append({"name": "ankle_motor", "link": "shank_st", "at": 0.0, "mass": mass})
+    return model_from_dict(d, "kid+ankle")
+
+
+def test_paper_step_with_a_mass_at_the_ankle_is_handled_and_reported():
+    """The mass at the stance ankle has -z/dt = 0 on the diagonal of eq. (39): held, not a crash."""
+    p = snapopt.Problem(_kid_with_ankle_mass(0.02), "kid_walk")
+    x, z = physics.mass_positions(p.kin, p.q_ref)
+    h = physics.momentum_trajectory(x, z, p.w, p.dt)
+    dx, held = iterative._momentum_dx(p, x, z, h, 0.8, 0.05)
+    assert held.tolist() == [name == "ankle_motor" for name in p.model.mass_names]
+    assert np.all(np.isfinite(dx)) and np.all(dx[:, held] == 0.0) and np.any(dx[:, ~held] != 0.0)
+    s = snapopt.solve(p, momentum_step="paper")
+    assert s.options["step"] == "mass"
+    assert s.info["held_masses"] == ["ankle_motor"]
+    assert "singular for ankle_motor" in s.message
+    assert s.status in ("converged", "max_iterations", "failed")
+    assert s.feasible == (s.status == "converged" and s.feasible)
+    assert np.all(np.isfinite(s.q))
+    # the default step needs no such care
+    d = snapopt.solve(p)
+    assert d.status == "converged" and d.feasible and "held_masses" not in d.info
+
+
+def test_ill_posed_impulse_warns_and_is_named():
+    walk = snapopt.load_motion("walk")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ImpulseWarning)
+        ok = snapopt.Problem("paper", walk)                      # well posed: no warning
+    assert not ok.ill_posed and abs(ok.impulse_n) < ok.band_n * walk.duration
+    narrow = dataclasses.replace(walk, band=0.5 * abs(ok.impulse_n) / walk.duration)
+    with pytest.warns(ImpulseWarning, match="exceeds band x duration"):
+        p = snapopt.Problem("paper", narrow)
+    assert p.ill_posed and any("ill-posed" in w for w in p.warnings)
+    assert p.impulse_n == pytest.approx(ok.impulse_n, rel=1e-12)
+    # the paper's x-only scheme cannot fit it, and says why
+    s = snapopt.solve(p, step="mass", max_iter=30)
+    assert s.status != "converged" and not s.feasible
+    assert "ill-posed" in s.message
