@@ -39,10 +39,11 @@ from ..errors import InputError
 from ..evaluate import criteria
 from ..problem import Problem
 from ..solution import Solution
+from .joint_step import objective_metric, joint_space_step
 
-DEFAULTS = dict(alpha=0.8, max_iter=100, paper_exact=False, momentum_step="smooth", smoothing_time=0.02,
+DEFAULTS = dict(alpha=0.8, max_iter=100, step="joint", paper_exact=False, momentum_step="smooth", smoothing_time=0.02,
                 vertical_weight=3.0, zmp_margin=1e-3, momentum_margin=0.05, diverge_window=8,
-                max_step_rad=0.2, verbose=False)
+                max_step_rad=0.2, backtrack=4, verbose=False)
 _FLAGS = ("paper_exact", "verbose")
 EXPLODE = 50.0  # a step over EXPLODE * max_step_rad means the linear systems blew up
 
@@ -80,8 +81,16 @@ def _balance_dx(p: Problem, x, z, Fz, mMy, alpha, margin):
     return dx.reshape(len(p.w), m).T
 
 
+SINGULAR = 1e-9  # a diagonal entry of eq. (39) below this (in 1/s, times m) makes A_i singular
+
+
 def _momentum_dx(p: Problem, x, z, h, alpha, margin):
-    """delta x of eq. (40): the upper-bidiagonal A_i of eq. (39) (corrected eq. 38) for every mass."""
+    """delta x of eq. (40): the upper-bidiagonal A_i of eq. (39) (corrected eq. 38) for every mass.
+
+    The diagonal of A_i is -zdot_i^k - z_i^k/dt, zero for a mass that stays at the stance
+    ankle (z = 0): that A_i is singular and the mass cannot carry its share of delta v. Such
+    a mass is held (delta x_i = 0); returns (delta x [K-1, N], held [N] bool).
+    """
     w = p.w
     xd = (x[2:] - x[1:-1]) / p.dt
     zd = (z[2:] - z[1:-1]) / p.dt
@@ -92,6 +101,10 @@ def _momentum_dx(p: Problem, x, z, h, alpha, margin):
     dv = _projection(rcpc - b, rcpc + b, hO, w, alpha)  # eq. (36)
     c = -zd - zi / p.dt
     d = zi / p.dt
+    held = np.any(np.abs(c) * p.dt < SINGULAR * max(p.model.H, 1e-9), axis=0)
+    c = np.where(held, 1.0, c)                         # A_i = I, right-hand side 0: delta x_i = 0
+    d = np.where(held, 0.0, d)
+    dv = np.where(held, 0.0, dv)
     m = p.K - 1
     ab = np.zeros((2, m * len(w)))
     up = d.copy()
@@ -99,36 +112,63 @@ def _momentum_dx(p: Problem, x, z, h, alpha, margin):
     ab[0, 1:] = up.T.ravel()[:-1]
     ab[1] = c.T.ravel()
     dx = solve_banded((0, 1), ab, dv.T.ravel(), check_finite=False)
-    return dx.reshape(len(w), m).T
+    return dx.reshape(len(w), m).T, held
+
+
+def _momentum_rows(p: Problem, x, z):
+    """dh^k/dx^k (C) and dh^k/dx^{k+1} (D), each [K, N], of h_C,y^k for k = 0..K-1, z held.
+
+    h^k = sum_i m_i((z_i - z_C) xdot_i - (x_i - x_C) zdot_i) with the forward differences of
+    eq. (37) (eq. 27 minus r_C x p_C) is linear in x^k, x^{k+1}: sum_i m_i x_i = M x_C kills
+    the x_C terms, which leaves C = -m (zeta^k/dt + zetadot^k) and D = m zeta^k/dt with
+    zeta = z - z_C and zetadot its forward difference.
+    """
+    w, dt = p.w, p.dt
+    zeta = z - (z @ w)[:, None] / w.sum()
+    D = w * zeta[:-1] / dt
+    C = -w * (zeta[:-1] / dt + (zeta[1:] - zeta[:-1]) / dt)
+    return C, D
+
+
+def _band_gap(h, b, alpha):
+    """alpha (+-b - h) where |h| > b, 0 inside the band (the projection of eq. 36 on h_C)."""
+    return np.where(h > b, b - h, np.where(h < -b, -b - h, 0.0)) * alpha
 
 
 def _momentum_dx_smooth(p: Problem, x, z, h, alpha, margin, mu):
-    """delta x that moves h_C,y by the projected gap (eq. 36 on h_C) at least cost.
+    """delta x that moves every out-of-band h_C,y^k by the projected gap (eq. 36 on h_C), at least cost.
 
     The cost is sum_i m_i (||dx_i||^2 + mu ||D2 dx_i||^2), D2 the second difference over the
     samples (dx = 0 at the fixed ends): a mass-weighted, smooth correction, close to a
-    rotation about the CM. h_C^k is linear in x^k, x^{k+1} (z held), so G is sparse and the
-    KKT system [R G^T; G 0] is banded when ordered sample by sample.
+    rotation about the CM.
+
+    Two things make the target reachable. With z held, an x-only correction barely changes
+    the angular impulse: sum_{k=0}^{K-1} delta h^k dt = -sum_i m_i sum_k dx_i^k
+    (zeta_i^{k+1} - zeta_i^{k-1}) (see _momentum_rows). So (1) only the samples outside the
+    band are constrained; the in-band ones are free to take the impulse that the
+    correction moves; and (2) the first segment h^0 (x^0 fixed -> x^1), which is not a
+    criterion, is constrained like the others: left free, it takes the impulse as a
+    position offset of x^1 whose size does not depend on dt, which the ZMP at k = 1 sees
+    as an acceleration growing as 1/dt^2 (a start jolt).
+
+    h^k is linear in x^k, x^{k+1}, so G is sparse and the KKT system [R G^T; G 0] is banded
+    when ordered sample by sample; a free row is the equation lam^k = 0.
     """
-    w, dt, m, N = p.w, p.dt, p.K - 1, len(p.w)
-    zd = (z[2:] - z[1:-1]) / dt
-    zi = z[1:-1]
-    zc = (zi @ w)[:, None] / w.sum()
-    zcd = (zd @ w)[:, None] / w.sum()
-    D = w * (zi - zc) / dt                      # d h^k / d x_i^{k+1}
-    C = -w * ((zi - zc) / dt + zd - zcd)        # d h^k / d x_i^k
-    b = p.band * (1 - margin)
-    gap = np.where(h > b, b - h, np.where(h < -b, -b - h, 0.0)) * alpha
+    w, m, N = p.w, p.K - 1, len(p.w)
+    C, D = _momentum_rows(p, x, z)                    # rows k = 0..K-1
+    h0 = physics.cm_momentum(x[:1], x[1:2], z[:1], z[1:2], w, p.dt)[:, 0]
+    hk = np.concatenate([h0, h])                      # h^0..h^{K-1}
+    gap = _band_gap(hk, p.band * (1 - margin), alpha)
+    act = gap != 0.0
     wt = w / w.mean()
-    # KKT system [R G^T; G 0] [dx; lam] = [0; gap], unknowns interleaved per sample
-    # (dx_1^k..dx_N^k, lam^k): banded with half-bandwidth 2(N+1); one solve_banded.
+    # unknowns (lam^0, dx_1^1..dx_N^1, lam^1, dx^2, lam^2, ...): half-bandwidth 2(N+1)
     B = N + 1
     bw = 2 * B
-    ab = np.zeros((2 * bw + 1, B * m))
+    size = 1 + B * m
+    ab = np.zeros((2 * bw + 1, size))
     j = np.arange(m)
-    i = np.arange(N)
-    pos = j[:, None] * B + i[None, :]                 # [m, N]
-    lam = j * B + N                                   # [m]
+    pos = 1 + j[:, None] * B + np.arange(N)[None, :]  # [m, N] dx^{j+1}
+    lam = np.concatenate([[0], 1 + j * B + N])        # [m+1] lam^k, k = 0..K-1
 
     def put(r, c, v):
         ab[bw + r - c, c] = v
@@ -140,12 +180,17 @@ def _momentum_dx_smooth(p: Problem, x, z, h, alpha, margin, mu):
     put(pos[:-1], pos[1:], -4.0 * mu * np.broadcast_to(wt, (m - 1, N)))
     put(pos[2:], pos[:-2], mu * np.broadcast_to(wt, (m - 2, N)))
     put(pos[:-2], pos[2:], mu * np.broadcast_to(wt, (m - 2, N)))
-    L = np.broadcast_to(lam[:, None], (m, N))
-    put(L, pos, C)                                    # dh^k/dx^k
-    put(pos, L, C)
-    put(L[:-1], pos[1:], D[:-1])                      # dh^k/dx^{k+1} (x^K fixed)
-    put(pos[1:], L[:-1], D[:-1])
-    rhs = np.zeros(B * m)
+    a = act[:, None]
+    Lk = np.broadcast_to(lam[1:, None], (m, N))       # rows k = 1..K-1 against dx^k
+    Ck = np.where(a[1:], C[1:], 0.0)
+    put(Lk, pos, Ck)
+    put(pos, Lk, Ck)
+    Lp = np.broadcast_to(lam[:-1, None], (m, N))      # rows k = 0..K-2 against dx^{k+1} (x^K fixed)
+    Dk = np.where(a[:-1], D[:-1], 0.0)
+    put(Lp, pos, Dk)
+    put(pos, Lp, Dk)
+    put(lam, lam, np.where(act, 0.0, 1.0))            # a free row: lam^k = 0
+    rhs = np.zeros(size)
     rhs[lam] = gap
     sol = solve_banded((bw, bw), ab, rhs, check_finite=False)
     return sol[pos]
@@ -195,6 +240,32 @@ def _joint_step(p: Problem, q, dx, paper_exact: bool, vertical_weight: float = 0
     return step
 
 
+def _score(p: Problem, zv, hv) -> float:
+    """Both violations in one number: the largest ZMP violation per foot length plus the
+    largest momentum violation per band width."""
+    return (float(zv.max()) / max(p.model.toe + p.model.heel, 1e-9)
+            + float(hv.max()) / max(p.band_n, 1e-12))
+
+
+def _backtrack(p: Problem, q, step, score, tries: int):
+    """q + t step (t = 1, 1/2, ..., 2^-tries, limits clipped), the first t whose violation
+    score is below ``score``; the smallest t if none is. The step is a linearisation: far
+    from feasible (a ZMP tens of mm outside the foot) the full step can overshoot."""
+    t = 1.0
+    for i in range(tries + 1):
+        q1 = q.copy()
+        q1[1:-1] += t * step
+        q1 = np.clip(q1, p.limits[:, 0], p.limits[:, 1])
+        if i == tries:
+            break
+        x, z = physics.mass_positions(p.kin, q1)
+        zv, hv = _violations(p, x, z)[:2]
+        if _score(p, zv, hv) < score:
+            break
+        t *= 0.5
+    return q1
+
+
 def _bounded(step, limit, cap=True):
     """Scale a joint step down to ``limit`` rad at most (unless not ``cap``: paper_exact takes
     the raw step); report one that is non-finite or absurd (over EXPLODE * limit) either way."""
@@ -217,13 +288,16 @@ def _options(given: dict) -> dict:
         if k == "momentum_step":
             if v not in ("smooth", "paper"):
                 raise InputError(f"iterative: momentum_step must be 'smooth' or 'paper', got {v!r}")
+        elif k == "step":
+            if v not in ("joint", "mass"):
+                raise InputError(f"iterative: step must be 'joint' or 'mass', got {v!r}")
         elif k in _FLAGS:
             if not isinstance(v, (bool, np.bool_)):
                 raise InputError(f"iterative: option {k} must be True or False, got {v!r}")
             o[k] = bool(v)
-        elif k == "max_iter":
+        elif k in ("max_iter", "backtrack"):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
-                raise InputError(f"iterative: option max_iter must be an integer >= 0, got {v!r}")
+                raise InputError(f"iterative: option {k} must be an integer >= 0, got {v!r}")
         elif isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
             raise InputError(f"iterative: option {k} must be a finite number >= 0, got {v!r}")
     if o["alpha"] <= 0:
@@ -234,6 +308,14 @@ def _options(given: dict) -> dict:
         raise InputError(f"iterative: option momentum_margin must be < 1 (a fraction of the band), "
                          f"got {o['momentum_margin']!r}")
     o["max_iter"] = int(o["max_iter"])
+    o["backtrack"] = int(o["backtrack"])
+    mass_only = [k for k in ("paper_exact", "momentum_step") if k in given and given[k] not in (None, False)
+                 and (k != "momentum_step" or given[k] != "smooth")]
+    if mass_only and given.get("step") is None:
+        o["step"] = "mass"      # the paper's raw update or its momentum step: the paper's mass-space scheme
+    elif mass_only and o["step"] == "joint":
+        raise InputError(f"iterative: option {mass_only[0]} applies to step='mass' (the paper's per-mass step), "
+                         f"not step='joint'")
     return o
 
 
@@ -255,11 +337,13 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
     worse = 0
     it = 0
     alpha = o["alpha"]
+    H = objective_metric(p) if o["step"] == "joint" else None     # the objective's metric, fixed per problem
+    held = np.zeros(len(p.w), bool)    # masses whose A_i of eq. (39) was singular (paper step)
     while True:
         x, z = physics.mass_positions(p.kin, q)
         zv, hv, Fz, mMy, h = _violations(p, x, z)
         zmax, hmax = float(zv.max()), float(hv.max())
-        score = zmax / max(p.model.toe + p.model.heel, 1e-9) + hmax / max(p.band_n, 1e-12)
+        score = _score(p, zv, hv)
         history.append({"iteration": it, "max_zmp_violation_m": zmax, "max_momentum_violation": hmax,
                         "objective": p.objective(q)})
         if o["verbose"]:
@@ -287,33 +371,54 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
         if it >= o["max_iter"]:
             break
         it += 1
-        # balance adaptation (eqs. 12-24)
-        dx = _balance_dx(p, x, z, Fz, mMy, alpha, o["zmp_margin"])
-        step, bad = _bounded(_joint_step(p, q, dx, o["paper_exact"], o["vertical_weight"]), o["max_step_rad"],
-                             cap=not o["paper_exact"])
-        if bad:
-            status, message = "failed", f"balance step exploded at iteration {it} ({bad})"
-            break
-        # momentum adaptation (eqs. 25-41), from the updated positions
-        q1 = q.copy()
-        q1[1:-1] += step
-        x, z = physics.mass_positions(p.kin, q1)
-        h = physics.momentum_trajectory(x, z, p.w, p.dt)
-        if o["momentum_step"] == "paper":
-            dx = _momentum_dx(p, x, z, h, alpha, o["momentum_margin"])
+        if o["step"] == "joint":
+            # both criteria and the ankle task in one projection in joint space (joint_step.py)
+            step, bad = _bounded(joint_space_step(p, q, alpha, o["zmp_margin"], o["momentum_margin"], H),
+                                 o["max_step_rad"])
+            if bad:
+                status, message = "failed", f"joint-space step exploded at iteration {it} ({bad})"
+                break
+            q1 = _backtrack(p, q, step, score, o["backtrack"])
         else:
-            dx = _momentum_dx_smooth(p, x, z, h, alpha, o["momentum_margin"],
-                                         (o["smoothing_time"] / p.dt) ** 4)
-        step2, bad = _bounded(_joint_step(p, q1, dx, o["paper_exact"], o["vertical_weight"]), o["max_step_rad"],
-                              cap=not o["paper_exact"])
-        if bad:
-            status, message = "failed", f"momentum step exploded at iteration {it} ({bad})"
-            break
-        q1[1:-1] += step2
-        if not o["paper_exact"]:
-            q1 = np.clip(q1, p.limits[:, 0], p.limits[:, 1])
+            # balance adaptation (eqs. 12-24)
+            dx = _balance_dx(p, x, z, Fz, mMy, alpha, o["zmp_margin"])
+            step, bad = _bounded(_joint_step(p, q, dx, o["paper_exact"], o["vertical_weight"]), o["max_step_rad"],
+                                 cap=not o["paper_exact"])
+            if bad:
+                status, message = "failed", f"balance step exploded at iteration {it} ({bad})"
+                break
+            # momentum adaptation (eqs. 25-41), from the updated positions
+            q1 = q.copy()
+            q1[1:-1] += step
+            x, z = physics.mass_positions(p.kin, q1)
+            h = physics.momentum_trajectory(x, z, p.w, p.dt)
+            if o["momentum_step"] == "paper":
+                dx, held_now = _momentum_dx(p, x, z, h, alpha, o["momentum_margin"])
+                held |= held_now
+            else:
+                dx = _momentum_dx_smooth(p, x, z, h, alpha, o["momentum_margin"],
+                                             (o["smoothing_time"] / p.dt) ** 4)
+            step2, bad = _bounded(_joint_step(p, q1, dx, o["paper_exact"], o["vertical_weight"]), o["max_step_rad"],
+                                  cap=not o["paper_exact"])
+            if bad:
+                status, message = "failed", f"momentum step exploded at iteration {it} ({bad})"
+                break
+            q1[1:-1] += step2
+            if not o["paper_exact"]:
+                q1 = np.clip(q1, p.limits[:, 0], p.limits[:, 1])
         q = q1
     info = {"reported_iteration": it}
+    if status != "converged" and getattr(p, "ill_posed", False):
+        message = (message + "; " if message else "") + (
+            f"ill-posed: the reference's momentum impulse |sum h_n dt| = {abs(p.impulse_n):.3g} exceeds "
+            f"band x duration = {p.band_n * p.motion.duration:.3g}, which no correction of the masses' x "
+            f"can fix without an impulsive start")
+    if held.any():
+        names = [n for n, hd in zip(p.model.mass_names, held) if hd]
+        info["held_masses"] = names
+        message = (message + "; " if message else "") + (
+            f"momentum_step='paper': A_i of eq. (39) is singular for {', '.join(names)} (z = 0 at the stance "
+            f"ankle), so that mass was held in x by the momentum step")
     if status != "converged" and best_it != it and np.all(np.isfinite(best_q)):
         # Not converged: hand back the least-violating iterate, not the last one (after a
         # divergence the last can be far worse than the start).
