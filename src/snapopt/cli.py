@@ -1,4 +1,4 @@
-"""The ``snapopt`` command: solve, list, check, plot, bench.
+"""The ``snapopt`` command: solve, list, check, plot, bench, cache.
 
 Exit codes: 0 feasible; 3 the solver ended without a feasible trajectory (files still
 written); 2 bad input or usage (one line naming the file and field; nothing written);
@@ -93,6 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     from . import bench
     bench.add_arguments(sub.add_parser("bench", help="compare solvers side by side"))
+
+    ca = sub.add_parser("cache", help="the compiled-derivatives cache: where it is, what it holds; clear it")
+    ca.add_argument("action", choices=("info", "clear"), help="info: folder, libraries, size; clear: remove them")
     return ap
 
 
@@ -357,6 +360,19 @@ def cmd_plot(args) -> int:
     return EXIT_OK
 
 
+def cmd_cache(args) -> int:
+    from .solvers import compiled
+    if args.action == "clear":
+        n = compiled.cache_clear()
+        print(f"removed {n} compiled librar{'y' if n == 1 else 'ies'} from {compiled.cache_dir()}")
+        return EXIT_OK
+    i = compiled.cache_info()
+    print(f"cache folder: {i['dir']} ($SNAPOPT_CACHE_DIR, else $XDG_CACHE_HOME/snapopt, else ~/.cache/snapopt)")
+    print(f"libraries: {i['libraries']}, {i['bytes'] / 1e6:.2f} MB")
+    print(f"compiler: {i['compiler']} ($CC); compilation {'on' if i['enabled'] else 'off (SNAPOPT_COMPILE=0)'}")
+    return EXIT_OK
+
+
 def main(argv=None) -> int:
     try:
         args = build_parser().parse_args(argv)
@@ -366,7 +382,8 @@ def main(argv=None) -> int:
         if args.command == "bench":
             from . import bench
             return bench.run(args)
-        return {"solve": cmd_solve, "list": cmd_list, "check": cmd_check, "plot": cmd_plot}[args.command](args)
+        return {"solve": cmd_solve, "list": cmd_list, "check": cmd_check, "plot": cmd_plot,
+                "cache": cmd_cache}[args.command](args)
     except InputError as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_INPUT

@@ -39,13 +39,14 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
-import scipy.sparse as sps
 
 from ..errors import InputError
 from ..formulation import NG_PER, Formulation
 from ..problem import Problem
 from ..solution import Solution
+from . import compiled
 from .cache import ShapeCache
+from .stagemap import StageMap
 
 BUILD_COUNT = 0          # derivative builds in this process (one per new problem shape)
 SOLVER_COUNT = 0         # Ipopt instances created in this process
@@ -107,6 +108,7 @@ class _Built:
     build_time_s: float
     solvers: dict = field(default_factory=dict)
     recorder: "_IterateRecorder | None" = None
+    derivatives: dict = field(default_factory=dict)   # compiled.stage_functions' report
 
 
 def build_count() -> int:
@@ -169,74 +171,26 @@ class _IterateRecorder(ca.Callback):
 
 # ---------------------------------------------------------------- build
 
-def _scatter(block: ca.Sparsity, nblocks: int, shape: tuple, rows, cols, upper: bool):
-    """Global sparsity and the constant 0/1 matrix A with nz(global) = A @ nz(blocks).
-
-    ``block`` is the sparsity of one sample's block; ``rows(k, r)`` and ``cols(k, c)`` give the
-    global row/column of block k's local entries (-1 drops them: the fixed end postures).
-    The blocks' nonzeros are those of the mapped output (horzcat of the blocks): block after
-    block, each in its own column-major order.
-    """
-    r, c = (np.asarray(v) for v in block.get_triplet())
-    nnz = len(r)
-    k = np.repeat(np.arange(nblocks), nnz)
-    gr, gc = rows(k, np.tile(r, nblocks)), cols(k, np.tile(c, nblocks))
-    keep = (gr >= 0) & (gc >= 0)
-    if upper:
-        keep &= gr <= gc
-    src = np.nonzero(keep)[0]
-    key = gc[keep].astype(np.int64) * shape[0] + gr[keep]
-    uniq, dest = np.unique(key, return_inverse=True)  # column-major = CasADi's nonzero order
-    sp = ca.Sparsity.triplet(shape[0], shape[1], (uniq % shape[0]).tolist(), (uniq // shape[0]).tolist())
-    A = sps.csc_matrix((np.ones(len(src)), (dest, src)), shape=(len(uniq), nblocks * nnz))
-    A.sum_duplicates()
-    A.sort_indices()
-    return sp, ca.DM(ca.Sparsity(A.shape[0], A.shape[1], A.indptr.tolist(), A.indices.tolist()), A.data)
-
-
 def _build(problem: Problem) -> _Built:
     global BUILD_COUNT
     t0 = time.perf_counter()
     F = Formulation(problem)
-    n, K, m = F.n, F.K, F.K - 1
-    st = F.stage
-    # One sample: Jacobian of g_k and exact Hessian of sigma f_k + lam_k' g_k with respect to
-    # (theta^{k-1}, theta^k, theta^{k+1}); upper triangle only (the local order of the
-    # variables is the global one, so the local upper triangle lands in the global one).
-    ins = [ca.SX.sym(st.name_in(i), st.sparsity_in(i)) for i in range(st.n_in())]
-    fk, gk = st(*ins)
-    v = ca.vertcat(*ins[:3])
-    sigma, lam = ca.SX.sym("sigma"), ca.SX.sym("lam", NG_PER)
-    Hk = ca.triu(ca.hessian(sigma * fk + ca.dot(lam, gk), v)[0])
-    Jk = ca.jacobian(gk, v)
-    stage_jac = ca.Function("stage_jac", ins, [Jk], {"cse": True})
-    stage_hess = ca.Function("stage_hess", ins + [sigma, lam], [Hk], {"cse": True})
-
-    def var(k, c):  # column c of stage k (sample k+1) -> global variable, -1 at samples 0, K
-        s = k + c // n
-        return np.where((s >= 1) & (s <= K - 1), (s - 1) * n + c % n, -1)
-
-    spH, AH = _scatter(stage_hess.sparsity_out(0), m, (F.nx, F.nx), var, var, True)
-    spJ, AJ = _scatter(stage_jac.sparsity_out(0), m, (NG_PER * m, F.nx),
-                       lambda k, r: k * NG_PER + r, var, False)
-    X, P = ca.MX.sym("x", F.nx), ca.MX.sym("p", F.n_p)
-    SIG, LAM = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", NG_PER * m)
-    args = F.stage_args(X, P)
-    par = ("thread", MAP_THREADS) if MAP_THREADS > 1 else ("serial",)
-    Hloc = stage_hess.map(m, *par)(*args, SIG, ca.reshape(LAM, NG_PER, m))
-    Jloc = stage_jac.map(m, *par)(*args)
-    oracle = ca.Function("nlp", [F.x, F.p], [F.f, F.g], ["x", "p"], ["f", "g"])
+    # Sample k's f_k, g_k and their derivatives in (theta^{k-1}, theta^k, theta^{k+1}): the
+    # Jacobian of g_k and the exact Hessian of sigma f_k + lam_k' g_k (upper triangle), compiled
+    # to C once per (model, weights, lambda) when a compiler works (compiled.py), mapped over
+    # the K-1 samples and assembled (stagemap.py). f and g come from the same per-sample map.
+    stage_fns, report = compiled.stage_functions(problem, F.stage, NG_PER)
+    S = StageMap(F, stage_fns, NG_PER, MAP_THREADS)
+    X, P, SIG, LAM = S.X, S.P, S.SIG, S.LAM
     fns = {
-        "nlp": oracle,
-        "grad_f": ca.Function("nlp_grad_f", [F.x, F.p], [F.f, ca.gradient(F.f, F.x)],
-                              ["x", "p"], ["f", "grad_f_x"]),
-        "jac_g": ca.Function("nlp_jac_g", [X, P], [oracle(X, P)[1], ca.MX(spJ, ca.mtimes(AJ, Jloc.nz[:]))],
-                             ["x", "p"], ["g", "jac_g_x"]),
-        "hess_lag": ca.Function("nlp_hess_l", [X, P, SIG, LAM], [ca.MX(spH, ca.mtimes(AH, Hloc.nz[:]))],
+        "nlp": ca.Function("nlp", [X, P], [S.f, S.g], ["x", "p"], ["f", "g"]),
+        "grad_f": ca.Function("nlp_grad_f", [X, P], [S.f_grad, S.grad], ["x", "p"], ["f", "grad_f_x"]),
+        "jac_g": ca.Function("nlp_jac_g", [X, P], [S.g_jac, S.J], ["x", "p"], ["g", "jac_g_x"]),
+        "hess_lag": ca.Function("nlp_hess_l", [X, P, SIG, LAM], [S.H],
                                 ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"]),
     }
     BUILD_COUNT += 1
-    return _Built(form=F, fns=fns, build_time_s=time.perf_counter() - t0)
+    return _Built(form=F, fns=fns, build_time_s=time.perf_counter() - t0, derivatives=report)
 
 
 def _get_built(problem: Problem) -> tuple[_Built, bool]:
@@ -430,6 +384,8 @@ def solve(problem: Problem, max_iter=None, warm_start="reference", ipopt_options
     b, built = _get_built(p)
     build_time = b.build_time_s if built else 0.0
     F = b.form
+    if verbose and built and b.derivatives.get("note"):
+        print(f"nlp: {b.derivatives['note']}", file=sys.stderr)
 
     # ---- starting point ----
     info: dict = {}
@@ -505,7 +461,8 @@ def solve(problem: Problem, max_iter=None, warm_start="reference", ipopt_options
     q = F.q_of(np.clip(x, F.lbx, F.ubx), p)
     info.update(return_status=rs, iter_count=iters, t_wall=solve_time,
                 t_proc=float(stats.get("t_proc_total", 0.0)), objective_ipopt=float(r["f"]),
-                built=bool(built), derivatives_build_time_s=b.build_time_s, warm_start=start,
+                built=bool(built), derivatives_build_time_s=b.build_time_s,
+                derivatives=b.derivatives.get("mode", "sx"), warm_start=start,
                 warm_start_init_point=lam_g0 is not None)
     if rs == "Solve_Succeeded":
         message = ""

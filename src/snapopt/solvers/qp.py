@@ -48,10 +48,12 @@ import scipy.sparse as sp
 
 from ..errors import InputError, did_you_mean
 from ..evaluate import evaluate
-from ..formulation import Formulation
+from ..formulation import NG_PER, Formulation
 from ..problem import Problem
 from ..solution import Solution
+from . import compiled
 from .cache import ShapeCache
+from .stagemap import StageMap
 
 # ---- SQP constants (docs/backend-qp.md) ----
 MAX_ITER = 100            # SQP iterations
@@ -117,21 +119,24 @@ class _Built:
     nx: int
     ng: int
     build_time_s: float
+    derivatives: dict         # compiled.stage_functions' report
 
 
 def _build(problem: Problem) -> _Built:
     global BUILD_COUNT
     t0 = time.perf_counter()
     F = Formulation(problem)
-    x, p, f, g = F.x, F.p, F.f, F.g
-    nx, ng = int(x.numel()), int(g.numel())
-    J = ca.jacobian(g, x)
-    grad = ca.gradient(f, x)
+    x, p, f = F.x, F.p, F.f
+    nx, ng = F.nx, NG_PER * (F.K - 1)
+    # g, J, f and grad f from the per-sample derivatives (compiled to C when a compiler works,
+    # compiled.py), mapped over the samples (stagemap.py), as in the nlp backend
+    stage_fns, report = compiled.stage_functions(problem, F.stage, NG_PER)
+    S = StageMap(F, stage_fns, NG_PER)
     Hu = ca.triu(ca.hessian(f, x)[0])
     if ca.depends_on(Hu, x):   # f is quadratic by construction (formulation.py)
         raise RuntimeError("qp: the objective's Hessian depends on x; the SQP needs a quadratic f")
-    Jsp, Hsp = J.sparsity(), Hu.sparsity()
-    evalf = ca.Function("qp_eval", [x, p], [g, J.get_nz(False, ca.Slice()), f, grad])
+    Jsp, Hsp = S.spJ, Hu.sparsity()
+    evalf = ca.Function("qp_eval", [S.X, S.P], [S.g_jac, S.Jnz, S.f_grad, S.grad])
     hess = ca.Function("qp_hess", [p], [Hu.get_nz(False, ca.Slice())])
     J_row = np.array(Jsp.row(), dtype=np.int64)
     J_colind = np.array(Jsp.colind(), dtype=np.int64)
@@ -156,7 +161,7 @@ def _build(problem: Problem) -> _Built:
                   P_indptr=P_indptr, P_indices=np.array(Hsp.row(), dtype=np.int64),
                   A_indptr=lab.indptr.astype(np.int64), A_indices=lab.indices.astype(np.int64),
                   A_const=np.where(k == -1, 1.0, 0.0), A_posJ=np.flatnonzero(k >= 0), A_srcJ=k[k >= 0],
-                  A_posS=posS, nx=nx, ng=ng, build_time_s=time.perf_counter() - t0)
+                  A_posS=posS, nx=nx, ng=ng, build_time_s=time.perf_counter() - t0, derivatives=report)
 
 
 def _get_built(problem: Problem) -> tuple[_Built, bool]:
@@ -346,6 +351,8 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
     p = problem
     b, built = _get_built(p)
     build_time = b.build_time_s if built else 0.0
+    if verbose and built and b.derivatives.get("note"):
+        print(f"qp: {b.derivatives['note']}", file=sys.stderr)
     t_start = time.perf_counter()
     F, nx, ng = b.form, b.nx, b.ng
     pp = F.params(p)
@@ -600,7 +607,8 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
     info = {"qp_count": counts["qp"], "osqp_iterations_total": counts["osqp"], "osqp_setups": counts["setups"],
             "unpolished_qps": counts["unpolished"], "final_eps_abs": eps[0], "final_eps_rel": eps[1],
             "penalty": mu, "trust_radius": delta, "n_variables": nx, "n_constraints": ng,
-            "osqp_settings": dict(settings), "osqp_messages": list(messages)}
+            "osqp_settings": dict(settings), "osqp_messages": list(messages),
+            "derivatives": b.derivatives.get("mode", "sx")}
     return Solution(problem=p, solver="qp", q=q, status=status, iterations=it, solve_time_s=elapsed,
                     build_time_s=build_time, history=history, info=info, message=message,
                     options={"max_iter": max_iter, "osqp_options": dict(user_osqp), "verbose": verbose})
