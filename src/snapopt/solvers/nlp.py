@@ -77,6 +77,13 @@ IPOPT_DEFAULTS = {
     "bound_mult_init_val": 1e-3,
     "bound_push": 1e-3,
     "bound_frac": 1e-3,
+    # MUMPS: no scaling (the formulation's rows are O(1) already) and AMD ordering; then no
+    # compulsory iterative refinement. Same iterates (to 1e-14), a third less time
+    # (docs/backend-nlp.md, "Ipopt options" for the measurements).
+    "mumps_permuting_scaling": 0,
+    "mumps_scaling": 0,
+    "mumps_pivot_order": 0,
+    "min_refinement_steps": 0,
 }
 # Added when starting from a previous NLP Solution's multipliers.
 IPOPT_WARM = {
