@@ -99,7 +99,10 @@ def test_history_and_info_record_the_qps(walk_qp):
     assert h[0]["max_zmp_violation_m"] == pytest.approx(walk_qp.initial["metrics"]["max_zmp_violation_m"])
     assert h[-1]["max_zmp_violation_m"] <= walk_qp.problem.zmp_tol
     info = walk_qp.info
-    assert info["qp_count"] == sum(r["qp_solves"] for r in h) >= 2
+    assert info["qp_count"] == sum(r["qp_solves"] for r in h) >= 1
+    # converged on the KKT test at the last step's multipliers: no QP at the last iterate
+    assert h[-1]["qp_status"] == "not solved (KKT test)" and h[-1]["qp_solves"] == 0
+    assert 0 <= h[-1]["kkt_step_estimate_rad"] <= qp.STEP_TOL
     assert info["osqp_iterations_total"] == sum(r["osqp_iterations"] for r in h) > 0
     assert info["osqp_setups"] == 1
     text = json.dumps(walk_qp.to_json_dict(), allow_nan=False)   # plain JSON, no NaN
@@ -135,6 +138,7 @@ def test_merit_decreases_from_one_accepted_step_to_the_next(walk_qp):
 
 
 def test_osqp_is_set_up_once_per_solve(walk, monkeypatch):
+    monkeypatch.setattr(qp, "KKT_TEST", False)     # the QP at the last iterate too: two QPs
     calls = {"setup": 0, "update": 0, "solve": 0}
     for name in calls:
         orig = getattr(osqp.OSQP, name)
@@ -242,6 +246,7 @@ def test_max_iter_with_an_unusable_last_qp_is_max_iterations():
 
 
 def test_warm_start_from_the_last_primal_moved_to_the_new_iterate(walk, monkeypatch):
+    monkeypatch.setattr(qp, "KKT_TEST", False)     # a second QP, warm-started from the first
     calls = []
     orig_ws, orig_solve = osqp.OSQP.warm_start, osqp.OSQP.solve
     results = []
@@ -287,7 +292,7 @@ def test_cli_qp_on_defaults(tmp_path):
     d = json.loads((tmp_path / "solution.json").read_text())
     assert d["solver"] == "qp" and d["status"] == "converged" and d["feasible"] is True
     assert d["options"]["osqp_options"] == {"eps_abs": 1e-4, "polishing": True}
-    assert d["info"]["qp_count"] >= 2 and d["info"]["osqp_setups"] == 1
+    assert d["info"]["qp_count"] >= 1 and d["info"]["osqp_setups"] == 1
     check_recomputation(d)   # the same check from points and time as for the other backends
     back = snapopt.load_solution(tmp_path)
     assert back.solver == "qp" and back.feasible and back.history == d["history"]
@@ -357,3 +362,19 @@ def test_osqp_messages_are_kept_not_printed(walk, monkeypatch, capfd):
     assert sol.info["osqp_messages"] == ["ERROR in osqp_solve: Failed polishing",
                                          "ERROR in LDL_factor: Error in KKT matrix LDL factorization"]
     assert sol.feasible
+
+
+@pytest.mark.parametrize("name", ["walk", "kid"])
+def test_kkt_convergence_test_agrees_with_the_second_qp(name, walk, kid, monkeypatch):
+    """Stopping on the step's multipliers gives what solving one more QP to see gave."""
+    p = {"walk": walk, "kid": kid}[name]
+    monkeypatch.setattr(qp, "KKT_TEST", False)
+    old = snapopt.solve(p, solver="qp")
+    monkeypatch.setattr(qp, "KKT_TEST", True)
+    new = snapopt.solve(p, solver="qp")
+    assert old.status == new.status == "converged" and old.feasible and new.feasible
+    assert new.iterations == old.iterations
+    assert new.info["qp_count"] == old.info["qp_count"] - 1
+    np.testing.assert_array_equal(new.q, old.q)
+    assert new.metrics["objective"] == old.metrics["objective"]
+    assert "KKT test" in new.message and old.history[-1]["qp_solves"] >= 1

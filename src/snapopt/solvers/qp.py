@@ -68,6 +68,7 @@ MU_MAX = 1e4              # largest penalty
 MU_FACTOR = 10.0          # penalty raise when a relaxed constraint is priced at the penalty
 FEAS_RTOL = 1e-3          # removing less than this fraction of the l1 violation (linearised) is "no reduction"
 BIG = 1e19                # bounds at or beyond this are infinite (formulation.BIG)
+KKT_TEST = True           # stop on the KKT test at the step's multipliers (False: solve the next QP to see)
 FAILED_QP_LIMIT = 4       # consecutive unusable QPs before giving up
 EPS_FLOOR = 1e-6          # the tightest OSQP eps_abs/eps_rel the SQP asks for after an unpolished QP
 NEAR = 100.0              # "near feasible": every criterion within NEAR x its tolerance
@@ -330,6 +331,59 @@ def _criteria(g, ctx):
     return float(np.max(zv)), float(np.max(mv)), float(np.max(av))
 
 
+class _KKT:
+    """The convergence test from the multipliers y of the QP that gave the step (no second QP).
+
+    At the new iterate x+ with the QP's multipliers (OSQP's sign convention: y > 0 where an
+    upper bound is active, y < 0 at a lower one; y_g on the ng constraint rows, y_x on the
+    nx joint-limit rows), the NLP's stationarity residual is
+    r = grad f(x+) + J(x+)' y_g + y_x. As f is quadratic with constant Hessian H, the next
+    QP with the same active set would step d ~ -H^-1 r, lowering f by about 1/2 r' H^-1 r.
+    Releasing a constraint that y prices but that is not active at x+ would change f by
+    about |y_i| times its distance to the bound (complementarity; distances capped at 1).
+    The test passes, with
+    the next step estimated as ||H^-1 r||_inf, when that estimate is <= STEP_TOL and both
+    objective changes are <= OBJ_RTOL |f|: the old stopping rule's two thresholds (a small
+    step that lowers f by less than 0.1 %), applied to the step the QP would take.
+    """
+
+    def __init__(self, H, lbx, ubx, lbg, ubg, nx, ng):
+        self.H, self.nx, self.ng = H, nx, ng
+        self.lbx, self.ubx, self.lbg, self.ubg = lbx, ubx, lbg, ubg
+        self._lu = None
+        self.J = None
+
+    def _solve(self, r):
+        if self._lu is None:
+            import scipy.sparse.linalg as spla
+            try:
+                self._lu = spla.splu(self.H.tocsc())
+            except RuntimeError:      # a singular H (zero weights and no smoothness): no test
+                self._lu = False
+        return None if self._lu is False else self._lu.solve(r)
+
+    def next_step(self, pt, y):
+        """The estimated next step (rad) if the test passes at ``pt``, else None."""
+        ng, nx = self.ng, self.nx
+        yg, yx = y[:ng], y[ng:ng + nx]
+        J = sp.csc_matrix((pt.Jnz, self.J.indices, self.J.indptr), shape=self.J.shape)
+        r = pt.grad + J.T @ yg + yx
+        d = self._solve(-r)
+        if d is None or not np.all(np.isfinite(d)):
+            return None
+        est = float(np.max(np.abs(d))) if nx else 0.0
+        model = 0.5 * float(-r @ d)
+        # distances to the priced bound, capped at 1 (the rows are scaled to O(1), rad for the
+        # limits), so that OSQP's round-off multipliers on an infinite bound count as what they are
+        dist_g = np.minimum(np.where(yg > 0, self.ubg - pt.g, pt.g - self.lbg), 1.0)
+        dist_x = np.minimum(np.where(yx > 0, self.ubx - pt.x, pt.x - self.lbx), 1.0)
+        compl = float(np.abs(yg) @ np.maximum(dist_g, 0.0) + np.abs(yx) @ np.maximum(dist_x, 0.0))
+        lim = OBJ_RTOL * abs(pt.f)
+        if est <= STEP_TOL and model <= lim and math.isfinite(compl) and compl <= lim:
+            return est
+        return None
+
+
 def _lin_viol(gl, lbg, ubg, tol=0.0):
     """l1 violation of the linearised constraints, each row's first ``tol`` (the QP's accuracy) forgiven."""
     return float(np.sum(np.maximum(lbg - gl - tol, 0.0)) + np.sum(np.maximum(gl - ubg - tol, 0.0)))
@@ -368,6 +422,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
     P = sp.csc_matrix((Hdata, b.P_indices, b.P_indptr), shape=(nx + ng, nx + ng))
     Hu = sp.csc_matrix((Hdata, b.P_indices, b.P_indptr[:nx + 1]), shape=(nx, nx))
     Hfull = (Hu + sp.triu(Hu, 1).T).tocsr()
+    kkt = _KKT(Hfull, lbx, ubx, lbg, ubg, nx, ng)
     m = 2 * ng + nx
 
     def feasible(pt, factor=1.0):
@@ -398,6 +453,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
 
     cur = _Point(ev, np.clip(F.x_of(p.q_ref), lbx, ubx), lbg, ubg, ctx)
     J.data = cur.Jnz
+    kkt.J = J          # its pattern
     mu, delta = MU0, DELTA0
     A = sp.csc_matrix((Ax_of(cur), b.A_indices, b.A_indptr), shape=(m, nx + ng))
     solver = osqp.OSQP()
@@ -543,10 +599,11 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
         ared = phi0 - (trial.f + mu * trial.viol) if trial.finite else -math.inf
         accepted = ared > 0 and ared >= ETA * pred
         soc = False
+        y_step = y.copy() if y is not None else None      # the multipliers of the step taken
         if not accepted and trial.finite:
             # the linearisation's error at the trial step, put back into the bounds
             g_soc = cur.g + (trial.g - cur.g - J @ d)
-            _, qit3, d3, _ = qp(*bounds(cur, delta, g_soc))
+            _, qit3, d3, y3 = qp(*bounds(cur, delta, g_soc))
             rec["osqp_iterations"] += qit3
             rec["qp_solves"] += 1
             if d3 is not None:
@@ -555,6 +612,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
                 if a2 > 0 and a2 >= ETA * pred:
                     trial, ared, accepted, soc = t2, a2, True, True
                     step = float(np.max(np.abs(d3)))
+                    y_step = y3.copy()
         ratio = ared / pred if pred > 0 and np.isfinite(ared) else 0.0
         rec.update(accepted=bool(accepted), second_order_correction=soc,
                    merit_trial=float(phi0 - ared) if np.isfinite(ared) else None,
@@ -565,6 +623,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
         if saturated and mu < MU_MAX:
             mu = min(MU_FACTOR * mu, MU_MAX)
         if accepted:
+            in_box = step < 0.99 * delta     # the trust box did not bind (its multipliers are not the NLP's)
             if mu >= MU_MAX and not feasible(trial):
                 stall.append(trial.viol)
                 if len(stall) > STALL_WINDOW and stall[-1] >= (1 - STALL_RTOL) * stall[-1 - STALL_WINDOW]:
@@ -590,6 +649,23 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
                 delta = min(2.0 * delta, DELTA_MAX)
             elif ratio < 0.25:
                 delta = max(0.25 * step, DELTA_MIN)
+            est = kkt.next_step(cur, y_step) if KKT_TEST and in_box and y_step is not None \
+                and feasible(cur) else None
+            if est is not None and evaluate(p, F.q_of(cur.x, p))["feasible"]:
+                # converged without another QP: the KKT test at the step's multipliers
+                it += 1
+                history.append({"iteration": it, "max_zmp_violation_m": cur.zmp,
+                                "max_momentum_violation": cur.mom, "max_swing_ankle_error_m": cur.ankle,
+                                "objective": cur.f, "violation_l1": cur.viol, "penalty": mu,
+                                "merit": cur.f + mu * cur.viol, "trust_radius": delta,
+                                "qp_status": "not solved (KKT test)", "qp_solves": 0, "osqp_iterations": 0,
+                                "accepted": False, "kkt_step_estimate_rad": est})
+                if verbose:
+                    _print(history[-1])
+                status = "converged"
+                message = (f"violations within tolerance; KKT test at the last step's multipliers: "
+                           f"next step estimated {est:.2e} rad")
+                break
         else:
             delta = 0.25 * min(step, delta)
             if delta < DELTA_MIN:
