@@ -378,3 +378,40 @@ def test_kkt_convergence_test_agrees_with_the_second_qp(name, walk, kid, monkeyp
     np.testing.assert_array_equal(new.q, old.q)
     assert new.metrics["objective"] == old.metrics["objective"]
     assert "KKT test" in new.message and old.history[-1]["qp_solves"] >= 1
+
+
+def test_piqp_and_osqp_reach_the_same_optimum(walk, kid):
+    pytest.importorskip("piqp")
+    for p in (walk, kid):
+        a = snapopt.solve(p, solver="qp")
+        b = snapopt.solve(p, solver="qp", qp_solver="piqp")
+        assert a.info["qp_solver"] == "osqp" and b.info["qp_solver"] == "piqp"
+        assert a.status == b.status == "converged" and a.feasible and b.feasible
+        # both within their QP tolerances of one optimum, which is the NLP's
+        ref = nlp_answer(p).metrics["objective"]
+        for s in (a, b):
+            assert s.metrics["objective"] == pytest.approx(ref, rel=2e-3)
+        assert b.metrics["objective"] == pytest.approx(a.metrics["objective"], rel=1e-4)
+        assert np.max(np.abs(a.q - b.q)) < 1e-4
+
+
+def test_piqp_missing_is_one_line_input_error(walk, monkeypatch, tmp_path):
+    import sys
+    monkeypatch.setitem(sys.modules, "piqp", None)      # import piqp raises ImportError
+    with pytest.raises(InputError, match=r"qp_solver='piqp' needs the piqp package: pip install"):
+        snapopt.solve(walk, solver="qp", qp_solver="piqp")
+    with pytest.raises(InputError, match="qp_solver: expected one of osqp, piqp"):
+        snapopt.solve(walk, solver="qp", qp_solver="gurobi")
+    with pytest.raises(InputError, match="OSQP settings, but qp_solver is 'piqp'"):
+        snapopt.solve(walk, solver="qp", qp_solver="piqp", osqp_options={"eps_abs": 1e-5})
+
+
+def test_cli_qp_solver_flag(tmp_path):
+    pytest.importorskip("piqp")
+    r = run_cli("solve", "--solver", "qp", "--qp-solver", "piqp", "--out", str(tmp_path), "--no-plots")
+    assert r.returncode == 0, r.stderr
+    d = json.loads((tmp_path / "solution.json").read_text())
+    assert d["info"]["qp_solver"] == "piqp" and d["options"]["qp_solver"] == "piqp" and d["feasible"]
+    r = run_cli("solve", "--solver", "nlp", "--qp-solver", "piqp", "--out", str(tmp_path / "x"), "--no-plots")
+    assert r.returncode == 2 and "--qp-solver: applies to --solver qp" in r.stderr
+    assert not (tmp_path / "x").exists()

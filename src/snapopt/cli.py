@@ -24,6 +24,7 @@ SOLVER_FLAGS = {
     "warm_start": ("--warm-start", ("nlp",)),
     "ipopt_options": ("--ipopt-option", ("nlp",)),
     "osqp_options": ("--osqp-option", ("qp",)),
+    "qp_solver": ("--qp-solver", ("qp",)),
 }
 
 
@@ -73,6 +74,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--warm-start", default=None, help="nlp: reference (default) or iterative")
     s.add_argument("--ipopt-option", action="append", metavar="KEY=VALUE", help="nlp: an Ipopt option (repeatable)")
     s.add_argument("--osqp-option", action="append", metavar="KEY=VALUE", help="qp: an OSQP setting (repeatable)")
+    s.add_argument("--qp-solver", choices=("osqp", "piqp"), default=None,
+                   help="qp: the inner QP solver, osqp (default) or piqp (pip install 'snapopt[piqp]')")
     s.add_argument("--out", default="snapopt-out", help="output folder (default ./snapopt-out)")
     s.add_argument("--no-plots", action="store_true", help="write solution.json and trajectory.csv only")
     s.add_argument("--animate", action="store_true", help="also write animation.gif")
@@ -124,7 +127,8 @@ def flag_options(args) -> dict:
     given = {"paper_exact": args.paper_exact or None, "momentum_step": getattr(args, "momentum_step", None),
              "warm_start": args.warm_start,
              "ipopt_options": _kv(args.ipopt_option, "--ipopt-option") or None,
-             "osqp_options": _kv(args.osqp_option, "--osqp-option") or None}
+             "osqp_options": _kv(args.osqp_option, "--osqp-option") or None,
+             "qp_solver": getattr(args, "qp_solver", None)}
     out = {k: v for k, v in given.items() if v is not None}
     if args.max_iter is not None:
         if args.max_iter < 0:

@@ -93,7 +93,8 @@ _OSQP_SETTINGS = {
     "adaptive_rho_fraction": (float, _POS), "check_termination": (int, _NONNEG),
     "check_dualgap": (bool, None), "scaled_termination": (bool, None), "time_limit": (float, _NONNEG),
 }
-_OPTIONS = ("max_iter", "osqp_options", "verbose")
+_OPTIONS = ("max_iter", "osqp_options", "qp_solver", "verbose")
+QP_SOLVERS = ("osqp", "piqp")   # the inner QP solver: OSQP (the default), or PIQP (optional extra)
 
 # ---- built once per problem shape ----
 _CACHE_SIZE = 8
@@ -389,16 +390,28 @@ def _lin_viol(gl, lbg, ubg, tol=0.0):
     return float(np.sum(np.maximum(lbg - gl - tol, 0.0)) + np.sum(np.maximum(gl - ubg - tol, 0.0)))
 
 
-def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **unknown) -> Solution:
-    """SQP from the reference trajectory, one OSQP QP per step. Returns a Solution."""
+def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, qp_solver="osqp",
+          **unknown) -> Solution:
+    """SQP from the reference trajectory, one QP per step (OSQP, or PIQP with qp_solver="piqp").
+    Returns a Solution."""
     if unknown:
         first = sorted(unknown)[0]
         raise InputError(f"qp: unknown option(s) {', '.join(sorted(unknown))}{did_you_mean(first, _OPTIONS)}; "
                          f"options are {', '.join(_OPTIONS)}")
     max_iter = _check_max_iter(max_iter)
     user_osqp = _check_osqp_options(osqp_options)
-    settings = dict(OSQP_DEFAULTS)
-    settings.update(user_osqp)
+    if not isinstance(qp_solver, str) or qp_solver not in QP_SOLVERS:
+        raise InputError(f"qp: qp_solver: expected one of {', '.join(QP_SOLVERS)}, got {qp_solver!r}")
+    if qp_solver == "piqp":
+        if user_osqp:
+            raise InputError(f"qp: osqp_options: {', '.join(sorted(user_osqp))}: OSQP settings, but "
+                             f"qp_solver is 'piqp'")
+        from .piqp_qp import PIQP_DEFAULTS, import_piqp
+        import_piqp()                   # missing: a one-line InputError before any work
+        settings = dict(PIQP_DEFAULTS, verbose=False)
+    else:
+        settings = dict(OSQP_DEFAULTS)
+        settings.update(user_osqp)
     verbose = bool(verbose)
     global SETUP_COUNT
 
@@ -456,7 +469,11 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
     kkt.J = J          # its pattern
     mu, delta = MU0, DELTA0
     A = sp.csc_matrix((Ax_of(cur), b.A_indices, b.A_indptr), shape=(m, nx + ng))
-    solver = osqp.OSQP()
+    if qp_solver == "piqp":
+        from .piqp_qp import PiqpQP
+        solver = PiqpQP(ng)
+    else:
+        solver = osqp.OSQP()
     try:
         solver.setup(P, qvec(cur, mu), A, *bounds(cur, delta), **settings)
     except (ValueError, TypeError, osqp.OSQPException) as e:   # a setting OSQP refuses
@@ -506,7 +523,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
         # infeasible" would be a numerical failure.
         usable = status in ("solved", "solved inaccurate", "maximum iterations reached")
         if usable and np.all(np.isfinite(res.x)) and np.all(np.isfinite(res.y)):
-            if settings["polishing"] and res.info.status_polish != 1 and eps[0] > EPS_FLOOR and near[0]:
+            if settings.get("polishing") and res.info.status_polish != 1 and eps[0] > EPS_FLOOR and near[0]:
                 # an unpolished answer is only as good as eps: ask for more from now on
                 counts["unpolished"] += 1
                 eps[0] = max(eps[0] * 0.1, EPS_FLOOR)
@@ -684,10 +701,11 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
             "unpolished_qps": counts["unpolished"], "final_eps_abs": eps[0], "final_eps_rel": eps[1],
             "penalty": mu, "trust_radius": delta, "n_variables": nx, "n_constraints": ng,
             "osqp_settings": dict(settings), "osqp_messages": list(messages),
-            "derivatives": b.derivatives.get("mode", "sx")}
+            "derivatives": b.derivatives.get("mode", "sx"), "qp_solver": qp_solver}
     return Solution(problem=p, solver="qp", q=q, status=status, iterations=it, solve_time_s=elapsed,
                     build_time_s=build_time, history=history, info=info, message=message,
-                    options={"max_iter": max_iter, "osqp_options": dict(user_osqp), "verbose": verbose})
+                    options={"max_iter": max_iter, "osqp_options": dict(user_osqp), "qp_solver": qp_solver,
+                             "verbose": verbose})
 
 
 def _print(rec):
