@@ -1,4 +1,4 @@
-"""The ``snapopt`` command: solve, list, check, plot, bench.
+"""The ``snapopt`` command: solve, list, check, plot, bench, cache.
 
 Exit codes: 0 feasible; 3 the solver ended without a feasible trajectory (files still
 written); 2 bad input or usage (one line naming the file and field; nothing written);
@@ -25,6 +25,7 @@ SOLVER_FLAGS = {
     "warm_start": ("--warm-start", ("nlp",)),
     "ipopt_options": ("--ipopt-option", ("nlp",)),
     "osqp_options": ("--osqp-option", ("qp",)),
+    "qp_solver": ("--qp-solver", ("qp",)),
 }
 
 
@@ -77,6 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--warm-start", default=None, help="nlp: reference (default) or iterative")
     s.add_argument("--ipopt-option", action="append", metavar="KEY=VALUE", help="nlp: an Ipopt option (repeatable)")
     s.add_argument("--osqp-option", action="append", metavar="KEY=VALUE", help="qp: an OSQP setting (repeatable)")
+    s.add_argument("--qp-solver", choices=("osqp", "piqp"), default=None,
+                   help="qp: the inner QP solver, osqp (default) or piqp (pip install 'snapopt[piqp]')")
     s.add_argument("--out", default="snapopt-out", help="output folder (default ./snapopt-out)")
     s.add_argument("--no-plots", action="store_true", help="write solution.json and trajectory.csv only")
     s.add_argument("--animate", action="store_true", help="also write animation.gif")
@@ -97,6 +100,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     from . import bench
     bench.add_arguments(sub.add_parser("bench", help="compare solvers side by side"))
+
+    ca = sub.add_parser("cache", help="the compiled-derivatives cache: where it is, what it holds; clear it")
+    ca.add_argument("action", choices=("info", "clear"), help="info: folder, libraries, size; clear: remove them")
     return ap
 
 
@@ -126,7 +132,8 @@ def flag_options(args) -> dict:
              "step": getattr(args, "step", None),
              "warm_start": args.warm_start,
              "ipopt_options": _kv(args.ipopt_option, "--ipopt-option") or None,
-             "osqp_options": _kv(args.osqp_option, "--osqp-option") or None}
+             "osqp_options": _kv(args.osqp_option, "--osqp-option") or None,
+             "qp_solver": getattr(args, "qp_solver", None)}
     out = {k: v for k, v in given.items() if v is not None}
     if args.max_iter is not None:
         if args.max_iter < 0:
@@ -362,6 +369,19 @@ def cmd_plot(args) -> int:
     return EXIT_OK
 
 
+def cmd_cache(args) -> int:
+    from .solvers import compiled
+    if args.action == "clear":
+        n = compiled.cache_clear()
+        print(f"removed {n} compiled librar{'y' if n == 1 else 'ies'} from {compiled.cache_dir()}")
+        return EXIT_OK
+    i = compiled.cache_info()
+    print(f"cache folder: {i['dir']} ($SNAPOPT_CACHE_DIR, else $XDG_CACHE_HOME/snapopt, else ~/.cache/snapopt)")
+    print(f"libraries: {i['libraries']}, {i['bytes'] / 1e6:.2f} MB")
+    print(f"compiler: {i['compiler']} ($CC); compilation {'on' if i['enabled'] else 'off (SNAPOPT_COMPILE=0)'}")
+    return EXIT_OK
+
+
 def main(argv=None) -> int:
     try:
         args = build_parser().parse_args(argv)
@@ -371,7 +391,8 @@ def main(argv=None) -> int:
         if args.command == "bench":
             from . import bench
             return bench.run(args)
-        return {"solve": cmd_solve, "list": cmd_list, "check": cmd_check, "plot": cmd_plot}[args.command](args)
+        return {"solve": cmd_solve, "list": cmd_list, "check": cmd_check, "plot": cmd_plot,
+                "cache": cmd_cache}[args.command](args)
     except InputError as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_INPUT

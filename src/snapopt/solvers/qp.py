@@ -49,10 +49,12 @@ import scipy.sparse as sp
 
 from ..errors import InputError, did_you_mean
 from ..evaluate import evaluate
-from ..formulation import Formulation
+from ..formulation import NG_PER, Formulation
 from ..problem import Problem
 from ..solution import Solution
+from . import compiled
 from .cache import ShapeCache
+from .stagemap import StageMap
 
 # ---- SQP constants (docs/backend-qp.md) ----
 MAX_ITER = 100            # SQP iterations
@@ -67,6 +69,7 @@ MU_MAX = 1e4              # largest penalty
 MU_FACTOR = 10.0          # penalty raise when a relaxed constraint is priced at the penalty
 FEAS_RTOL = 1e-3          # removing less than this fraction of the l1 violation (linearised) is "no reduction"
 BIG = 1e19                # bounds at or beyond this are infinite (formulation.BIG)
+KKT_TEST = True           # stop on the KKT test at the step's multipliers (False: solve the next QP to see)
 FAILED_QP_LIMIT = 4       # consecutive unusable QPs before giving up
 EPS_FLOOR = 1e-6          # the tightest OSQP eps_abs/eps_rel the SQP asks for after an unpolished QP
 NEAR = 100.0              # "near feasible": every criterion within NEAR x its tolerance
@@ -91,7 +94,8 @@ _OSQP_SETTINGS = {
     "adaptive_rho_fraction": (float, _POS), "check_termination": (int, _NONNEG),
     "check_dualgap": (bool, None), "scaled_termination": (bool, None), "time_limit": (float, _NONNEG),
 }
-_OPTIONS = ("max_iter", "osqp_options", "verbose")
+_OPTIONS = ("max_iter", "osqp_options", "qp_solver", "verbose")
+QP_SOLVERS = ("osqp", "piqp")   # the inner QP solver: OSQP (the default), or PIQP (optional extra)
 
 # ---- built once per problem shape ----
 _CACHE_SIZE = 8
@@ -118,21 +122,24 @@ class _Built:
     nx: int
     ng: int
     build_time_s: float
+    derivatives: dict         # compiled.stage_functions' report
 
 
 def _build(problem: Problem) -> _Built:
     global BUILD_COUNT
     t0 = time.perf_counter()
     F = Formulation(problem)
-    x, p, f, g = F.x, F.p, F.f, F.g
-    nx, ng = int(x.numel()), int(g.numel())
-    J = ca.jacobian(g, x)
-    grad = ca.gradient(f, x)
+    x, p, f = F.x, F.p, F.f
+    nx, ng = F.nx, NG_PER * (F.K - 1)
+    # g, J, f and grad f from the per-sample derivatives (compiled to C when a compiler works,
+    # compiled.py), mapped over the samples (stagemap.py), as in the nlp backend
+    stage_fns, report = compiled.stage_functions(problem, F.stage, NG_PER)
+    S = StageMap(F, stage_fns, NG_PER)
     Hu = ca.triu(ca.hessian(f, x)[0])
     if ca.depends_on(Hu, x):   # f is quadratic by construction (formulation.py)
         raise RuntimeError("qp: the objective's Hessian depends on x; the SQP needs a quadratic f")
-    Jsp, Hsp = J.sparsity(), Hu.sparsity()
-    evalf = ca.Function("qp_eval", [x, p], [g, J.get_nz(False, ca.Slice()), f, grad])
+    Jsp, Hsp = S.spJ, Hu.sparsity()
+    evalf = ca.Function("qp_eval", [S.X, S.P], [S.g_jac, S.Jnz, S.f_grad, S.grad])
     hess = ca.Function("qp_hess", [p], [Hu.get_nz(False, ca.Slice())])
     J_row = np.array(Jsp.row(), dtype=np.int64)
     J_colind = np.array(Jsp.colind(), dtype=np.int64)
@@ -157,7 +164,7 @@ def _build(problem: Problem) -> _Built:
                   P_indptr=P_indptr, P_indices=np.array(Hsp.row(), dtype=np.int64),
                   A_indptr=lab.indptr.astype(np.int64), A_indices=lab.indices.astype(np.int64),
                   A_const=np.where(k == -1, 1.0, 0.0), A_posJ=np.flatnonzero(k >= 0), A_srcJ=k[k >= 0],
-                  A_posS=posS, nx=nx, ng=ng, build_time_s=time.perf_counter() - t0)
+                  A_posS=posS, nx=nx, ng=ng, build_time_s=time.perf_counter() - t0, derivatives=report)
 
 
 def _get_built(problem: Problem) -> tuple[_Built, bool]:
@@ -334,27 +341,94 @@ def _criteria(g, ctx):
     return float(np.max(zv)), float(np.max(mv)), float(np.max(av))
 
 
+class _KKT:
+    """The convergence test from the multipliers y of the QP that gave the step (no second QP).
+
+    At the new iterate x+ with the QP's multipliers (OSQP's sign convention: y > 0 where an
+    upper bound is active, y < 0 at a lower one; y_g on the ng constraint rows, y_x on the
+    nx joint-limit rows), the NLP's stationarity residual is
+    r = grad f(x+) + J(x+)' y_g + y_x. As f is quadratic with constant Hessian H, the next
+    QP with the same active set would step d ~ -H^-1 r, lowering f by about 1/2 r' H^-1 r.
+    Releasing a constraint that y prices but that is not active at x+ would change f by
+    about |y_i| times its distance to the bound (complementarity; distances capped at 1).
+    The test passes, with
+    the next step estimated as ||H^-1 r||_inf, when that estimate is <= STEP_TOL and both
+    objective changes are <= OBJ_RTOL |f|: the old stopping rule's two thresholds (a small
+    step that lowers f by less than 0.1 %), applied to the step the QP would take.
+    """
+
+    def __init__(self, H, lbx, ubx, lbg, ubg, nx, ng):
+        self.H, self.nx, self.ng = H, nx, ng
+        self.lbx, self.ubx, self.lbg, self.ubg = lbx, ubx, lbg, ubg
+        self._lu = None
+        self.J = None
+
+    def _solve(self, r):
+        if self._lu is None:
+            import scipy.sparse.linalg as spla
+            try:
+                self._lu = spla.splu(self.H.tocsc())
+            except RuntimeError:      # a singular H (zero weights and no smoothness): no test
+                self._lu = False
+        return None if self._lu is False else self._lu.solve(r)
+
+    def next_step(self, pt, y):
+        """The estimated next step (rad) if the test passes at ``pt``, else None."""
+        ng, nx = self.ng, self.nx
+        yg, yx = y[:ng], y[ng:ng + nx]
+        J = sp.csc_matrix((pt.Jnz, self.J.indices, self.J.indptr), shape=self.J.shape)
+        r = pt.grad + J.T @ yg + yx
+        d = self._solve(-r)
+        if d is None or not np.all(np.isfinite(d)):
+            return None
+        est = float(np.max(np.abs(d))) if nx else 0.0
+        model = 0.5 * float(-r @ d)
+        # distances to the priced bound, capped at 1 (the rows are scaled to O(1), rad for the
+        # limits), so that OSQP's round-off multipliers on an infinite bound count as what they are
+        dist_g = np.minimum(np.where(yg > 0, self.ubg - pt.g, pt.g - self.lbg), 1.0)
+        dist_x = np.minimum(np.where(yx > 0, self.ubx - pt.x, pt.x - self.lbx), 1.0)
+        compl = float(np.abs(yg) @ np.maximum(dist_g, 0.0) + np.abs(yx) @ np.maximum(dist_x, 0.0))
+        lim = OBJ_RTOL * abs(pt.f)
+        if est <= STEP_TOL and model <= lim and math.isfinite(compl) and compl <= lim:
+            return est
+        return None
+
+
 def _lin_viol(gl, lbg, ubg, tol=0.0):
     """l1 violation of the linearised constraints, each row's first ``tol`` (the QP's accuracy) forgiven."""
     return float(np.sum(np.maximum(lbg - gl - tol, 0.0)) + np.sum(np.maximum(gl - ubg - tol, 0.0)))
 
 
-def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **unknown) -> Solution:
-    """SQP from the reference trajectory, one OSQP QP per step. Returns a Solution."""
+def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, qp_solver="osqp",
+          **unknown) -> Solution:
+    """SQP from the reference trajectory, one QP per step (OSQP, or PIQP with qp_solver="piqp").
+    Returns a Solution."""
     if unknown:
         first = sorted(unknown)[0]
         raise InputError(f"qp: unknown option(s) {', '.join(sorted(unknown))}{did_you_mean(first, _OPTIONS)}; "
                          f"options are {', '.join(_OPTIONS)}")
     max_iter = _check_max_iter(max_iter)
     user_osqp = _check_osqp_options(osqp_options)
-    settings = dict(OSQP_DEFAULTS)
-    settings.update(user_osqp)
+    if not isinstance(qp_solver, str) or qp_solver not in QP_SOLVERS:
+        raise InputError(f"qp: qp_solver: expected one of {', '.join(QP_SOLVERS)}, got {qp_solver!r}")
+    if qp_solver == "piqp":
+        if user_osqp:
+            raise InputError(f"qp: osqp_options: {', '.join(sorted(user_osqp))}: OSQP settings, but "
+                             f"qp_solver is 'piqp'")
+        from .piqp_qp import PIQP_DEFAULTS, import_piqp
+        import_piqp()                   # missing: a one-line InputError before any work
+        settings = dict(PIQP_DEFAULTS, verbose=False)
+    else:
+        settings = dict(OSQP_DEFAULTS)
+        settings.update(user_osqp)
     verbose = bool(verbose)
     global SETUP_COUNT
 
     p = problem
     b, built = _get_built(p)
     build_time = b.build_time_s if built else 0.0
+    if verbose and built and b.derivatives.get("note"):
+        print(f"qp: {b.derivatives['note']}", file=sys.stderr)
     t_start = time.perf_counter()
     F, nx, ng = b.form, b.nx, b.ng
     pp = F.params(p)
@@ -370,6 +444,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
     P = sp.csc_matrix((Hdata, b.P_indices, b.P_indptr), shape=(nx + ng, nx + ng))
     Hu = sp.csc_matrix((Hdata, b.P_indices, b.P_indptr[:nx + 1]), shape=(nx, nx))
     Hfull = (Hu + sp.triu(Hu, 1).T).tocsr()
+    kkt = _KKT(Hfull, lbx, ubx, lbg, ubg, nx, ng)
     m = 2 * ng + nx
 
     def feasible(pt, factor=1.0):
@@ -400,9 +475,14 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
 
     cur = _Point(ev, np.clip(F.x_of(p.q_ref), lbx, ubx), lbg, ubg, ctx)
     J.data = cur.Jnz
+    kkt.J = J          # its pattern
     mu, delta = MU0, DELTA0
     A = sp.csc_matrix((Ax_of(cur), b.A_indices, b.A_indptr), shape=(m, nx + ng))
-    solver = osqp.OSQP()
+    if qp_solver == "piqp":
+        from .piqp_qp import PiqpQP
+        solver = PiqpQP(ng)
+    else:
+        solver = osqp.OSQP()
     try:
         solver.setup(P, qvec(cur, mu), A, *bounds(cur, delta), **settings)
     except (ValueError, TypeError, osqp.OSQPException) as e:   # a setting OSQP refuses
@@ -452,7 +532,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
         # infeasible" would be a numerical failure.
         usable = status in ("solved", "solved inaccurate", "maximum iterations reached")
         if usable and np.all(np.isfinite(res.x)) and np.all(np.isfinite(res.y)):
-            if settings["polishing"] and res.info.status_polish != 1 and eps[0] > EPS_FLOOR and near[0]:
+            if settings.get("polishing") and res.info.status_polish != 1 and eps[0] > EPS_FLOOR and near[0]:
                 # an unpolished answer is only as good as eps: ask for more from now on
                 counts["unpolished"] += 1
                 eps[0] = max(eps[0] * 0.1, EPS_FLOOR)
@@ -545,10 +625,11 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
         ared = phi0 - (trial.f + mu * trial.viol) if trial.finite else -math.inf
         accepted = ared > 0 and ared >= ETA * pred
         soc = False
+        y_step = y.copy() if y is not None else None      # the multipliers of the step taken
         if not accepted and trial.finite:
             # the linearisation's error at the trial step, put back into the bounds
             g_soc = cur.g + (trial.g - cur.g - J @ d)
-            _, qit3, d3, _ = qp(*bounds(cur, delta, g_soc))
+            _, qit3, d3, y3 = qp(*bounds(cur, delta, g_soc))
             rec["osqp_iterations"] += qit3
             rec["qp_solves"] += 1
             if d3 is not None:
@@ -557,6 +638,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
                 if a2 > 0 and a2 >= ETA * pred:
                     trial, ared, accepted, soc = t2, a2, True, True
                     step = float(np.max(np.abs(d3)))
+                    y_step = y3.copy()
         ratio = ared / pred if pred > 0 and np.isfinite(ared) else 0.0
         rec.update(accepted=bool(accepted), second_order_correction=soc,
                    merit_trial=float(phi0 - ared) if np.isfinite(ared) else None,
@@ -567,6 +649,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
         if saturated and mu < MU_MAX:
             mu = min(MU_FACTOR * mu, MU_MAX)
         if accepted:
+            in_box = step < 0.99 * delta     # the trust box did not bind (its multipliers are not the NLP's)
             if mu >= MU_MAX and not feasible(trial):
                 stall.append(trial.viol)
                 if len(stall) > STALL_WINDOW and stall[-1] >= (1 - STALL_RTOL) * stall[-1 - STALL_WINDOW]:
@@ -592,6 +675,23 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
                 delta = min(2.0 * delta, DELTA_MAX)
             elif ratio < 0.25:
                 delta = max(0.25 * step, DELTA_MIN)
+            est = kkt.next_step(cur, y_step) if KKT_TEST and in_box and y_step is not None \
+                and feasible(cur) else None
+            if est is not None and evaluate(p, F.q_of(cur.x, p))["feasible"]:
+                # converged without another QP: the KKT test at the step's multipliers
+                it += 1
+                history.append({"iteration": it, "max_zmp_violation_m": cur.zmp,
+                                "max_momentum_violation": cur.mom, "max_swing_ankle_error_m": cur.ankle,
+                                "objective": cur.f, "violation_l1": cur.viol, "penalty": mu,
+                                "merit": cur.f + mu * cur.viol, "trust_radius": delta,
+                                "qp_status": "not solved (KKT test)", "qp_solves": 0, "osqp_iterations": 0,
+                                "accepted": False, "kkt_step_estimate_rad": est})
+                if verbose:
+                    _print(history[-1])
+                status = "converged"
+                message = (f"violations within tolerance; KKT test at the last step's multipliers: "
+                           f"next step estimated {est:.2e} rad")
+                break
         else:
             delta = 0.25 * min(step, delta)
             if delta < DELTA_MIN:
@@ -609,10 +709,12 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
     info = {"qp_count": counts["qp"], "osqp_iterations_total": counts["osqp"], "osqp_setups": counts["setups"],
             "unpolished_qps": counts["unpolished"], "final_eps_abs": eps[0], "final_eps_rel": eps[1],
             "penalty": mu, "trust_radius": delta, "n_variables": nx, "n_constraints": ng,
-            "osqp_settings": dict(settings), "osqp_messages": list(messages)}
+            "osqp_settings": dict(settings), "osqp_messages": list(messages),
+            "derivatives": b.derivatives.get("mode", "sx"), "qp_solver": qp_solver}
     return Solution(problem=p, solver="qp", q=q, status=status, iterations=it, solve_time_s=elapsed,
                     build_time_s=build_time, history=history, info=info, message=message,
-                    options={"max_iter": max_iter, "osqp_options": dict(user_osqp), "verbose": verbose})
+                    options={"max_iter": max_iter, "osqp_options": dict(user_osqp), "qp_solver": qp_solver,
+                             "verbose": verbose})
 
 
 def _print(rec):
