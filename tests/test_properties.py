@@ -114,7 +114,7 @@ def test_momentum_is_unchanged_by_a_uniform_velocity(args):
     np.testing.assert_allclose(h_moved, h, rtol=0, atol=1e-12 * scale)
     # the numeric and the CasADi definitions agree on the same trajectory
     hc = physics.casadi_functions(_point_model(w))["hc"]
-    h_ca = float(hc(x[1], x[2], z[1], z[2], dt))
+    h_ca = float(hc(x[1], x[2], z[1], z[2], dt, 0, 0))   # no inertia: the angle inputs are unused
     np.testing.assert_allclose(h_ca, h[0], rtol=1e-9, atol=1e-12 * scale)
 
 

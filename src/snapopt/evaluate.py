@@ -11,14 +11,18 @@ from .problem import Problem
 LIMIT_TOL = 1e-9  # rad
 
 
-def criteria(p: Problem, x, z) -> dict:
+def criteria(p: Problem, x, z, q=None) -> dict:
     """ZMP, F_z, -M_y, h_C,y and the two violations on the interior samples, from positions [K+1, N].
 
+    ZMP on the ground plane (the model's ankle_height) and -M_y about the ground point under
+    O; with the links' inertia (``p.spin``) the joint angles ``q`` [K+1, n] are needed too.
     ZMP violation in m (where F_z <= 0: ``unloaded_violation``); momentum violation in the
     band's units (|h_n| - band, h_n = h_C,y / scale).
     """
-    zmp, Fz, mMy = physics.zmp_trajectory(x, z, p.w, p.dt)
-    h = physics.momentum_trajectory(x, z, p.w, p.dt)
+    if p.spin is not None and q is None:
+        raise ValueError("criteria: the model has rotational inertia, pass the joint angles q")
+    zmp, Fz, mMy = physics.zmp_trajectory(x, z, p.w, p.dt, physics.G, p.ankle_height, p.spin, q)
+    h = physics.momentum_trajectory(x, z, p.w, p.dt, p.spin, q)
     zv = np.maximum(np.maximum(p.zmp_lower[1:-1] - zmp, zmp - p.zmp_upper[1:-1]), 0.0)
     zv = np.where(Fz > 0, zv, unloaded_violation(p, Fz, mMy))
     hv = np.maximum(np.abs(h / p.scale) - p.band_n, 0.0)
@@ -37,7 +41,7 @@ def evaluate(problem: Problem, q: np.ndarray) -> dict:
     x, z = physics.mass_positions(p.kin, q)
     ax, az = physics.ankle_position(p.kin, q)
     ankle = np.hstack([ax, az])
-    c = criteria(p, x, z)
+    c = criteria(p, x, z, q)
     zmp, fz, h = (np.concatenate([[np.nan], c[k], [np.nan]]) for k in ("zmp", "Fz", "h"))
     hn = h / p.scale
     xc, zc = physics.center_of_mass(x, z, p.w)

@@ -56,8 +56,8 @@ class Formulation:
         Q = ca.horzcat(qref[:, 0], ca.reshape(x, n, K - 1), qref[:, K])
         X, Z, A = fns["fk"].map(K + 1)(Q)
         Fz, mMy = fns["zmp"].map(K - 1)(X[:, :-2], X[:, 1:-1], X[:, 2:], Z[:, :-2], Z[:, 1:-1],
-                                        Z[:, 2:], dt)
-        h = fns["hc"].map(K - 1)(X[:, 1:-1], X[:, 2:], Z[:, 1:-1], Z[:, 2:], dt)
+                                        Z[:, 2:], dt, Q[:, :-2], Q[:, 1:-1], Q[:, 2:])
+        h = fns["hc"].map(K - 1)(X[:, 1:-1], X[:, 2:], Z[:, 1:-1], Z[:, 2:], dt, Q[:, 1:-1], Q[:, 2:])
         # interleave per sample: [zmp_lo, zmp_hi, h, ankle_x, ankle_z, F_z] for k = 1..K-1
         G = _constraints(pb, Fz, mMy, h, A[:, 1:-1], lo, hi, band, aref)
         self.ng_per = NG_PER
@@ -144,8 +144,8 @@ def _stage_function(pb: Problem, fns: dict) -> ca.Function:
     xm, zm, _ = fns["fk"](qm)
     x, z, a = fns["fk"](q)
     xp, zp, _ = fns["fk"](qp)
-    Fz, mMy = fns["zmp"](xm, x, xp, zm, z, zp, dt)
-    h = fns["hc"](x, xp, z, zp, dt)
+    Fz, mMy = fns["zmp"](xm, x, xp, zm, z, zp, dt, qm, q, qp)
+    h = fns["hc"](x, xp, z, zp, dt, q, qp)
     g = _constraints(pb, Fz, mMy, h, a, lo, hi, band, aref)
     f = _objective(pb, qm, q, qp, qr, dt)
     return ca.Function("stage", [qm, q, qp, qr, lo, hi, band, aref, dt], [f, g], STAGE_INPUTS, ["f", "g"])

@@ -16,10 +16,14 @@ import numpy as np
 from .errors import InputError, Problems, did_you_mean, kind
 from .tomlio import read_toml, resolve
 
-_MODEL_KEYS = ("name", "H", "foot", "links", "masses", "swing_ankle", "default_motion", "description")
-_FOOT_KEYS = ("heel", "toe")
+_MODEL_KEYS = ("name", "H", "foot", "links", "masses", "swing_ankle", "default_motion", "description", "urdf")
+_FOOT_KEYS = ("heel", "toe", "ankle_height")
 _LINK_KEYS = ("name", "parent", "joint", "length", "attach", "offset", "limits")
-_MASS_KEYS = ("name", "link", "at", "mass")
+_MASS_KEYS = ("name", "link", "at", "mass", "inertia")
+# the [urdf] table: where an imported model came from and how its joints map onto the URDF's
+# (read by `snapopt check --against`; docs/formats.md)
+_URDF_KEYS = ("file", "stance_sole", "swing_sole", "up", "forward", "axis_tol_deg", "reference",
+              "signs", "locked")
 
 
 @dataclass(frozen=True)
@@ -42,12 +46,17 @@ class Link:
 
 @dataclass(frozen=True)
 class PointMass:
-    """A point mass of ``mass`` kg on ``link``, ``at`` a fraction of its length from the proximal end."""
+    """A mass element of ``mass`` kg on ``link``, ``at`` a fraction of its length from the proximal end.
+
+    inertia: kg m^2, its rotational inertia about the y axis through its own centre (0: a point mass);
+    it turns with ``link``.
+    """
 
     name: str
     link: str
     at: float
     mass: float
+    inertia: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -66,6 +75,7 @@ class Kinematics:
     ankle: np.ndarray    # [L]
     prox: np.ndarray     # [L, L]
     dist: np.ndarray     # [L, L]
+    E: np.ndarray        # [N, L] 1 where mass i sits on link l (its direction carries the mass's spin)
 
 
 @dataclass(frozen=True)
@@ -73,6 +83,8 @@ class Model:
     """A planar humanoid rooted at the stance ankle (frame O at the origin, x forward, z up).
 
     H: height in m used for normalisation. heel (L1) and toe (L2): m from the ankle.
+    ankle_height: m from the ground (the sole plane) up to O; the ZMP is taken on the ground.
+    urdf: the [urdf] table of an imported model (provenance and joint map), else None.
     """
 
     name: str
@@ -83,6 +95,8 @@ class Model:
     masses: tuple[PointMass, ...]
     swing_ankle: str
     default_motion: str | None = None
+    ankle_height: float = 0.0
+    urdf: dict | None = None
     source: str = "<dict>"
     raw: dict = field(default_factory=dict, repr=False, compare=False)
 
@@ -103,6 +117,11 @@ class Model:
     def mass_vector(self) -> np.ndarray:
         """w of eq. (13), kg."""
         return np.array([m.mass for m in self.masses], dtype=float)
+
+    @property
+    def inertia_vector(self) -> np.ndarray:
+        """Each mass element's rotational inertia about y through its centre, kg m^2 [N]."""
+        return np.array([m.inertia for m in self.masses], dtype=float)
 
     @property
     def total_mass(self) -> float:
@@ -134,8 +153,9 @@ class Model:
                 j += 1
         dist = prox + np.eye(L)
         B = np.array([prox[idx[m.link]] + m.at * np.eye(L)[idx[m.link]] for m in self.masses])
+        E = np.array([np.eye(L)[idx[m.link]] for m in self.masses])
         return Kinematics(C=C, phi0=phi0, lengths=np.array([l.length for l in self.links]),
-                          B=B, ankle=dist[idx[self.swing_ankle]], prox=prox, dist=dist)
+                          B=B, ankle=dist[idx[self.swing_ankle]], prox=prox, dist=dist, E=E)
 
     def to_dict(self) -> dict:
         """The model as loaded, in file units (degrees), so a reader can redo the kinematics."""
@@ -147,11 +167,20 @@ class Model:
                 d["joint"] = l.joint
                 d["limits"] = [math.degrees(l.limits[0]), math.degrees(l.limits[1])]
             links.append(d)
-        d = {"name": self.name, "H": self.H, "foot": {"heel": self.heel, "toe": self.toe},
-             "swing_ankle": self.swing_ankle, "links": links,
-             "masses": [{"name": m.name, "link": m.link, "at": m.at, "mass": m.mass} for m in self.masses]}
+        foot = {"heel": self.heel, "toe": self.toe}
+        if self.ankle_height:
+            foot["ankle_height"] = self.ankle_height
+        masses = []
+        for m in self.masses:
+            masses.append({"name": m.name, "link": m.link, "at": m.at, "mass": m.mass})
+            if m.inertia:
+                masses[-1]["inertia"] = m.inertia
+        d = {"name": self.name, "H": self.H, "foot": foot,
+             "swing_ankle": self.swing_ankle, "links": links, "masses": masses}
         if self.default_motion:
             d["default_motion"] = self.default_motion
+        if self.urdf is not None:
+            d["urdf"] = self.urdf
         return d
 
 
@@ -183,10 +212,15 @@ def model_from_dict(data: dict, source: str = "<dict>") -> Model:
     default_motion = pr.string(data, "default_motion", "", required=False)
     foot = pr.table(data, "foot", "", what="[foot] with heel and toe (m from the ankle)")
     heel = toe = None
+    ankle_height = 0.0
     if foot is not None:
         pr.unknown_keys(foot, _FOOT_KEYS, "foot")
         heel = pr.number(foot, "heel", "foot")
         toe = pr.number(foot, "toe", "foot")
+        ankle_height = pr.number(foot, "ankle_height", "foot", required=False, default=0.0)
+        if ankle_height is not None and ankle_height < 0:
+            pr.add("foot.ankle_height", f"must be >= 0 (m from the ground up to the stance ankle), "
+                   f"got {ankle_height:g}")
         if heel is not None and toe is not None and heel + toe <= 0:
             pr.add("foot", f"heel + toe must be > 0 (the foot has no length), got {heel:g} + {toe:g} "
                    f"= {heel + toe:g}")
@@ -240,7 +274,11 @@ def model_from_dict(data: dict, source: str = "<dict>") -> Model:
         if None not in (lname, parent, length, offset, attach, lim):
             links.append(Link(lname, parent, joint, length, attach, math.radians(offset),
                               (math.radians(lim[0]), math.radians(lim[1]))))
-    roots = [i for i, t in raw_links if t.get("parent") == "ground"]
+    # A root link without a joint and without children is fixed to the ground (e.g. the
+    # stance foot's own mass); exactly one other root, the stance shank, carries the tree.
+    parents = {t.get("parent") for _, t in raw_links}
+    roots = [i for i, t in raw_links if t.get("parent") == "ground"
+             and ("joint" in t or t.get("name") in parents)]
     if raw_links and len(roots) != 1:
         pr.add("links", "exactly one link must have parent = \"ground\" (the stance shank), "
                f"found {len(roots)}" + (f" (links{roots})" if roots else ""))
@@ -259,6 +297,10 @@ def model_from_dict(data: dict, source: str = "<dict>") -> Model:
         link = pr.string(t, "link", w)
         at = pr.number(t, "at", w, required=False, default=0.5)
         mass = pr.number(t, "mass", w, positive=True)
+        inertia = pr.number(t, "inertia", w, required=False, default=0.0)
+        if inertia is not None and inertia < 0:
+            pr.add(f"{w}.inertia", f"must be >= 0 (kg m^2 about the mass's own centre), got {inertia:g}")
+            inertia = None
         if at is not None and not 0.0 <= at <= 1.0:
             pr.add(f"{w}.at", f"must lie in [0, 1] (a fraction of the link's length from its "
                    f"proximal end), got {at:g}")
@@ -270,16 +312,44 @@ def model_from_dict(data: dict, source: str = "<dict>") -> Model:
         if link is not None and raw_links and link not in seen_links:
             pr.add(f"{w}.link", f"undefined link {link!r}: no link has that name"
                    f"{did_you_mean(link, sorted(seen_links))}")
-        if None not in (mname, link, at, mass):
-            masses.append(PointMass(mname, link, at, mass))
+        if None not in (mname, link, at, mass, inertia):
+            masses.append(PointMass(mname, link, at, mass, inertia))
 
     swing = pr.string(data, "swing_ankle", "")
     if swing is not None and raw_links and swing not in seen_links:
         pr.add("swing_ankle", f"undefined link {swing!r}: no link has that name"
                f"{did_you_mean(swing, sorted(seen_links))}")
+    urdf = _urdf_table(pr, data, set(seen_joints))
     pr.raise_if_any()
     return Model(name=name, H=H, heel=heel, toe=toe, links=tuple(links), masses=tuple(masses),
-                 swing_ankle=swing, default_motion=default_motion, source=source, raw=data)
+                 swing_ankle=swing, default_motion=default_motion, ankle_height=ankle_height,
+                 urdf=urdf, source=source, raw=data)
+
+
+def _urdf_table(pr: Problems, data: dict, joints: set):
+    """The optional [urdf] table of an imported model (docs/formats.md), checked; None if absent."""
+    if "urdf" not in data:
+        return None
+    t = pr.table(data, "urdf", "", what="[urdf] (written by snapopt import-urdf)")
+    if t is None:
+        return None
+    pr.unknown_keys(t, _URDF_KEYS, "urdf")
+    for k in ("file", "stance_sole", "swing_sole", "up", "forward", "reference"):
+        pr.string(t, k, "urdf")
+    pr.number(t, "axis_tol_deg", "urdf", required=False, default=0.0)
+    signs = pr.table(t, "signs", "urdf", what="[urdf.signs], joint = +1 or -1")
+    if signs is not None:
+        for j, v in signs.items():
+            if v not in (1, -1) or isinstance(v, bool):
+                pr.add(f"urdf.signs.{j}", f"expected 1 or -1, got {v!r}")
+        missing = sorted(joints - set(signs))
+        if missing:
+            pr.add("urdf.signs", f"no sign for joint(s) {', '.join(missing)}")
+    locked = pr.table(t, "locked", "urdf", what="[urdf.locked], joint = value in rad (or m)")
+    if locked is not None:
+        for j, v in locked.items():
+            pr.value_number(v, f"urdf.locked.{j}")
+    return t
 
 
 def _cycle(start: str, parent_of: dict) -> list[str] | None:

@@ -9,6 +9,17 @@ Discretisation (docs/formats.md):
 - velocities: forward difference, eq. (37), on samples k = 0..K-1;
 - both criteria (ZMP, eq. 7; h_C,y, eq. 27 minus r_C x p_C) are imposed and reported
   on the interior samples k = 1..K-1; samples 0 and K are the fixed end postures.
+
+Two optional terms, both zero by default (the paper's model, bit for bit):
+- ``ankle_height`` d: frame O (the stance ankle) sits d above the ground; the ZMP is taken
+  on the ground plane, from the moment about the ground point P = O - d z_hat under O,
+  M_P = M_O + (O - P) x F = M_O + d z_hat x F, whose y component is M_O,y + d F_x
+  (docs/formats.md, "ZMP on the sole");
+- rotational inertia I_i (kg m^2, about y through mass i's own centre) of each mass,
+  turning with its carrying link: the ground moment gains the spin's rate,
+  -M_y -= sum_i I_i phi_ddot_i, and h_C,y += sum_i I_i phi_dot_i, with the same central and
+  forward differences as the positions.  phi_i is linear in q (phi = C q + phi0), so both
+  are ``spin @ (q differences)`` with ``spin = spin_weights(kin, inertia)`` [n].
 """
 from __future__ import annotations
 
@@ -67,28 +78,48 @@ def center_of_mass(x, z, w):
     return _mm(x, w[:, None]) / M, _mm(z, w[:, None]) / M
 
 
-def zmp_moment(xm, x, xp, zm, z, zp, w, dt, g=G):
+def spin_weights(kin, inertia):
+    """[n] vector s with sum_i I_i phi_dot_i = s . q_dot: s_j = the inertia (kg m^2) of the
+    masses that joint j turns.  None when every inertia is zero (no spin terms at all)."""
+    inertia = np.asarray(inertia, dtype=float)
+    if not np.any(inertia):
+        return None
+    return (inertia @ kin.E) @ kin.C
+
+
+def zmp_moment(xm, x, xp, zm, z, zp, w, dt, g=G, ankle_height=0.0, spin=None, qm=None, q=None, qp=None):
     """F_z (eq. 2) and -M_y (eq. 12) at a sample from the central difference of eq. (19).
 
     xm, x, xp (and z) are the positions at k-1, k, k+1, each [.., N]. Returns two [.., 1].
+    -M_y is the moment about the ground point under O: minus d F_x (F_x = sum m_i xddot_i)
+    for ``ankle_height`` d, and minus sum I phi_ddot = spin . (qp - 2q + qm)/dt^2 when
+    ``spin`` [n] is given (then qm, q, qp, the angles at k-1, k, k+1 [.., n], are needed).
     """
     ax = (xp - 2 * x + xm) / dt**2
     az = (zp - 2 * z + zm) / dt**2
     Fz = _mm(az + g, w[:, None])
     minus_My = _mm((az + g) * x - ax * z, w[:, None])
+    if ankle_height:
+        minus_My = minus_My - ankle_height * _mm(ax, w[:, None])
+    if spin is not None:
+        minus_My = minus_My - _mm((qp - 2 * q + qm) / dt**2, spin[:, None])
     return Fz, minus_My
 
 
-def cm_momentum(x, xp, z, zp, w, dt):
-    """h_C,y = sum m_i((z_i - z_C) xdot_i - (x_i - x_C) zdot_i) [.., 1], kg m^2/s.
+def cm_momentum(x, xp, z, zp, w, dt, spin=None, q=None, qp=None):
+    """h_C,y = sum m_i((z_i - z_C) xdot_i - (x_i - x_C) zdot_i) + sum I_i phi_dot_i [.., 1], kg m^2/s.
 
     Velocities are the forward difference of eq. (37) between samples k and k+1.
-    Equals h_O,y (eq. 27) minus [r_C x p_C]_y.
+    The point-mass part equals h_O,y (eq. 27) minus [r_C x p_C]_y; the spin part is there
+    when ``spin`` [n] is given, with the angles q, qp [.., n] at k and k+1.
     """
     xd = (xp - x) / dt
     zd = (zp - z) / dt
     xc, zc = center_of_mass(x, z, w)
-    return _mm((z - zc) * xd - (x - xc) * zd, w[:, None])
+    h = _mm((z - zc) * xd - (x - xc) * zd, w[:, None])
+    if spin is not None:
+        h = h + _mm((qp - q) / dt, spin[:, None])
+    return h
 
 
 def tracking_objective(qm, q, qp, qref, weights, smoothness, dt):
@@ -105,15 +136,18 @@ def tracking_objective(qm, q, qp, qref, weights, smoothness, dt):
 
 # ---- trajectory-level numpy helpers (interior samples k = 1..K-1) ----
 
-def zmp_trajectory(x, z, w, dt, g=G):
-    """ZMP x (eq. 7) on the interior samples, [K-1], from positions [K+1, N]."""
-    Fz, mMy = zmp_moment(x[:-2], x[1:-1], x[2:], z[:-2], z[1:-1], z[2:], w, dt, g)
+def zmp_trajectory(x, z, w, dt, g=G, ankle_height=0.0, spin=None, q=None):
+    """ZMP x (eq. 7, on the ground plane) on the interior samples, [K-1], from positions
+    [K+1, N] (and the angles q [K+1, n] when ``spin`` is given)."""
+    qs = (None, None, None) if spin is None else (q[:-2], q[1:-1], q[2:])
+    Fz, mMy = zmp_moment(x[:-2], x[1:-1], x[2:], z[:-2], z[1:-1], z[2:], w, dt, g, ankle_height, spin, *qs)
     return (mMy / Fz)[:, 0], Fz[:, 0], mMy[:, 0]
 
 
-def momentum_trajectory(x, z, w, dt):
-    """h_C,y on the interior samples, [K-1], from positions [K+1, N]."""
-    return cm_momentum(x[1:-1], x[2:], z[1:-1], z[2:], w, dt)[:, 0]
+def momentum_trajectory(x, z, w, dt, spin=None, q=None):
+    """h_C,y on the interior samples, [K-1], from positions [K+1, N] (and q [K+1, n] with ``spin``)."""
+    qs = (None, None) if spin is None else (q[1:-1], q[2:])
+    return cm_momentum(x[1:-1], x[2:], z[1:-1], z[2:], w, dt, spin, *qs)[:, 0]
 
 
 # ---- analytic Jacobians (numpy) ----
@@ -145,11 +179,15 @@ def casadi_functions(model):
     """Per-sample CasADi Functions (column-vector inputs) built from the definitions above.
 
     fk(q[n]) -> (x[N], z[N], ankle[2]);
-    zmp(xm, x, xp, zm, z, zp, dt) -> (F_z, -M_y);
-    hc(x, xp, z, zp, dt) -> h_C,y.
+    zmp(xm, x, xp, zm, z, zp, dt, qm, q, qp) -> (F_z, -M_y);
+    hc(x, xp, z, zp, dt, q, qp) -> h_C,y.
+    The angle inputs (q at k-1, k, k+1) carry the spin terms of the links' inertia; a
+    model without inertia leaves them unused.  The ankle height is a constant of the model.
     """
     kin = model.kinematics()
     w = model.mass_vector
+    d = model.ankle_height
+    spin = spin_weights(kin, model.inertia_vector)
     n, N = model.n_joints, len(w)
     q = ca.SX.sym("q", n)
     x, z = mass_positions(kin, q.T)
@@ -157,10 +195,12 @@ def casadi_functions(model):
     fk = ca.Function("fk", [q], [x.T, z.T, ca.vertcat(ax, az)], ["q"], ["x", "z", "ankle"])
     s = {k: ca.SX.sym(k, N) for k in ("xm", "x", "xp", "zm", "z", "zp")}
     dt = ca.SX.sym("dt")
-    Fz, mMy = zmp_moment(s["xm"].T, s["x"].T, s["xp"].T, s["zm"].T, s["z"].T, s["zp"].T, w, dt)
-    zmp = ca.Function("zmp", [s["xm"], s["x"], s["xp"], s["zm"], s["z"], s["zp"], dt], [Fz, mMy],
-                      ["xm", "x", "xp", "zm", "z", "zp", "dt"], ["Fz", "minus_My"])
-    h = cm_momentum(s["x"].T, s["xp"].T, s["z"].T, s["zp"].T, w, dt)
-    hc = ca.Function("hc", [s["x"], s["xp"], s["z"], s["zp"], dt], [h],
-                     ["x", "xp", "z", "zp", "dt"], ["h"])
+    qm, qc, qp = (ca.SX.sym(k, n) for k in ("qm", "q", "qp"))
+    Fz, mMy = zmp_moment(s["xm"].T, s["x"].T, s["xp"].T, s["zm"].T, s["z"].T, s["zp"].T, w, dt, G, d, spin,
+                         qm.T, qc.T, qp.T)
+    zmp = ca.Function("zmp", [s["xm"], s["x"], s["xp"], s["zm"], s["z"], s["zp"], dt, qm, qc, qp], [Fz, mMy],
+                      ["xm", "x", "xp", "zm", "z", "zp", "dt", "qm", "q", "qp"], ["Fz", "minus_My"])
+    h = cm_momentum(s["x"].T, s["xp"].T, s["z"].T, s["zp"].T, w, dt, spin, qc.T, qp.T)
+    hc = ca.Function("hc", [s["x"], s["xp"], s["z"], s["zp"], dt, qc, qp], [h],
+                     ["x", "xp", "z", "zp", "dt", "q", "qp"], ["h"])
     return {"fk": fk, "zmp": zmp, "hc": hc}

@@ -101,6 +101,9 @@ class Problem:
         self.q_start, self.q_end = self.q_ref[0].copy(), self.q_ref[-1].copy()
         self.kin = self.model.kinematics()
         self.w = self.model.mass_vector
+        # the two optional terms of the ZMP and h_C,y (physics.py): None / 0 = point masses at the ground
+        self.spin = physics.spin_weights(self.kin, self.model.inertia_vector)
+        self.ankle_height = self.model.ankle_height
         self.zmp_lower = np.full(self.K + 1, -self.model.heel)
         self.zmp_upper = np.full(self.K + 1, self.model.toe)
         ax, az = physics.ankle_position(self.kin, self.q_ref)

@@ -47,8 +47,11 @@ _FLAGS = ("paper_exact", "verbose")
 EXPLODE = 50.0  # a step over EXPLODE * max_step_rad means the linear systems blew up
 
 
-def _violations(p: Problem, x, z):
-    c = criteria(p, x, z)
+def _violations(p: Problem, x, z, q):
+    # -M_y and h_C include the ankle-height and spin terms of the current iterate; the
+    # balance and momentum steps below move the point masses to close the gap to the bounds
+    # and so treat those terms as known (docs/formats.md, "ZMP on the sole").
+    c = criteria(p, x, z, q)
     return c["zmp_violation"], c["momentum_violation"], c["Fz"], c["minus_My"], c["h"]
 
 
@@ -257,7 +260,7 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
     alpha = o["alpha"]
     while True:
         x, z = physics.mass_positions(p.kin, q)
-        zv, hv, Fz, mMy, h = _violations(p, x, z)
+        zv, hv, Fz, mMy, h = _violations(p, x, z, q)
         zmax, hmax = float(zv.max()), float(hv.max())
         score = zmax / max(p.model.toe + p.model.heel, 1e-9) + hmax / max(p.band_n, 1e-12)
         history.append({"iteration": it, "max_zmp_violation_m": zmax, "max_momentum_violation": hmax,
@@ -298,7 +301,7 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
         q1 = q.copy()
         q1[1:-1] += step
         x, z = physics.mass_positions(p.kin, q1)
-        h = physics.momentum_trajectory(x, z, p.w, p.dt)
+        h = physics.momentum_trajectory(x, z, p.w, p.dt, p.spin, q1)
         if o["momentum_step"] == "paper":
             dx = _momentum_dx(p, x, z, h, alpha, o["momentum_margin"])
         else:
