@@ -1,4 +1,4 @@
-"""The ``snapopt`` command: solve, list, check, plot, bench.
+"""The ``snapopt`` command: solve, list, check, plot, bench, import-urdf.
 
 Exit codes: 0 feasible; 3 the solver ended without a feasible trajectory (files still
 written); 2 bad input or usage (one line naming the file and field; nothing written);
@@ -84,6 +84,30 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("check", help="validate a model or motion file and say what it holds")
     c.add_argument("file")
     c.add_argument("--model", default=None, help="check a motion against this model (name or file)")
+    c.add_argument("--against", default=None, metavar="ROBOT.urdf",
+                   help="compare an imported model with Pinocchio on the URDF (needs snapopt[urdf])")
+    c.add_argument("--postures", type=int, default=20, help="with --against: random postures to compare (default 20)")
+
+    u = sub.add_parser("import-urdf", help="write a planar model TOML from a URDF (needs snapopt[urdf])")
+    u.add_argument("urdf", metavar="ROBOT.urdf")
+    u.add_argument("--out", required=True, metavar="MODEL.toml", help="the model file to write")
+    u.add_argument("--stance-sole", default="left_sole_link", metavar="FRAME",
+                   help="frame on the stance foot's sole (default left_sole_link)")
+    u.add_argument("--swing-sole", default="right_sole_link", metavar="FRAME",
+                   help="frame on the swing foot's sole (default right_sole_link)")
+    u.add_argument("--up", default="+z", metavar="AXIS", help="up axis of the stance sole frame (default +z)")
+    u.add_argument("--forward", default="+x", metavar="AXIS", help="forward axis of the stance sole frame (default +x)")
+    u.add_argument("--axis-tol", type=float, default=0.05, metavar="DEG",
+                   help="a joint whose axis is within DEG of +-y is kept (default 0.05)")
+    u.add_argument("--srdf", default=None, metavar="FILE", help="SRDF with the reference posture of the locked joints")
+    u.add_argument("--state", default=None, metavar="NAME", help="the SRDF state to lock the joints at (default: neutral)")
+    u.add_argument("--foot-length", default=None, metavar="HEEL,TOE",
+                   help="m behind and ahead of the ankle (default: from the stance foot's collision geometry)")
+    u.add_argument("--height", type=float, default=None, metavar="H", help="stature in m (default: from the geometry)")
+    u.add_argument("--name", default=None, help="model name (default: the URDF's file name)")
+    u.add_argument("--default-motion", default=None, metavar="MOTION", help="default_motion of the model")
+    u.add_argument("--package-dir", action="append", default=[], metavar="DIR",
+                   help="where package:// meshes are found (repeatable; the URDF's parent folders are searched)")
 
     pl = sub.add_parser("plot", help="draw the figures again from a saved solution.json")
     pl.add_argument("solution")
@@ -301,6 +325,8 @@ def cmd_check(args) -> int:
         raise InputError(f"{path}: is a folder, not a model or motion file")
     if not path.is_file():
         raise InputError(f"{path}: file not found")
+    if args.against:
+        return check_against(path, args.against, args.postures)
     data = read_toml(path)
     kind = file_kind(data, path)
     try:
@@ -347,6 +373,58 @@ def cmd_check(args) -> int:
     return EXIT_OK
 
 
+def cmd_import_urdf(args) -> int:
+    """Write the model TOML of a URDF (one line on success; exit 2 with one line otherwise)."""
+    from .atomic import atomic_write_text
+    from .urdf import ImportOptions, import_urdf
+    foot = None
+    if args.foot_length is not None:
+        try:
+            heel, toe = (float(v) for v in args.foot_length.split(","))
+        except ValueError:
+            raise InputError(f"--foot-length {args.foot_length!r}: expected HEEL,TOE in m, e.g. 0.1,0.12") from None
+        foot = (heel, toe)
+    if not (args.axis_tol >= 0 and args.axis_tol < 90):
+        raise InputError(f"--axis-tol {args.axis_tol:g}: expected degrees in [0, 90)")
+    out = Path(args.out)
+    if out.is_dir():
+        raise InputError(f"--out {out}: is a folder; give the model file to write, e.g. {out / 'robot.toml'}")
+    opts = ImportOptions(stance_sole=args.stance_sole, swing_sole=args.swing_sole, up=args.up, forward=args.forward,
+                         axis_tol_deg=args.axis_tol, srdf=args.srdf, state=args.state, foot_length=foot,
+                         height=args.height, name=args.name, default_motion=args.default_motion,
+                         package_dirs=tuple(args.package_dir))
+    text, model = import_urdf(args.urdf, opts)
+    if not out.parent.is_dir():
+        raise InputError(f"--out {out}: folder {out.parent} does not exist")
+    atomic_write_text(out, text)
+    mass = sum(m["mass"] for m in model["masses"])
+    joints = [l["joint"] for l in model["links"] if "joint" in l]
+    print(f"wrote {out}: model {model['name']!r}, {len(joints)} joints kept ({', '.join(joints)}), "
+          f"{len(model['urdf']['locked'])} locked, {len(model['masses'])} masses, {mass:.6g} kg, "
+          f"foot [{-model['foot']['heel']:.4g}, {model['foot']['toe']:.4g}] m, ankle height "
+          f"{model['foot']['ankle_height']:.4g} m")
+    return EXIT_OK
+
+
+def check_against(path, urdf, postures: int) -> int:
+    """Compare the model file ``path`` with Pinocchio on ``urdf``: a table, exit 0 or 3."""
+    from .model import load_model
+    from .urdf import pinocchio
+    pinocchio()
+    if postures < 1:
+        raise InputError(f"--postures {postures}: need at least 1")
+    model = load_model(path)
+    from .urdf_check import TOL, compare
+    rows = compare(model, urdf, postures=postures)
+    print(f"{path} against {urdf}: {postures} random postures of the {model.n_joints} kept joints "
+          f"(tolerance {TOL:g})")
+    print(f"{'quantity':<16} {'unit':<9} {'max |snapopt - pinocchio|':>26}  {'where':<34} verdict")
+    for r in rows:
+        print(f"{r['quantity']:<16} {r['unit']:<9} {r['max_difference']:>26.3e}  {r['where']:<34} "
+              f"{'ok' if r['ok'] else 'DIFFERS'}")
+    return EXIT_OK if all(r["ok"] for r in rows) else EXIT_INFEASIBLE
+
+
 def cmd_plot(args) -> int:
     import snapopt
     sol = snapopt.load_solution(args.solution)
@@ -366,7 +444,8 @@ def main(argv=None) -> int:
         if args.command == "bench":
             from . import bench
             return bench.run(args)
-        return {"solve": cmd_solve, "list": cmd_list, "check": cmd_check, "plot": cmd_plot}[args.command](args)
+        return {"solve": cmd_solve, "list": cmd_list, "check": cmd_check, "plot": cmd_plot,
+                "import-urdf": cmd_import_urdf}[args.command](args)
     except InputError as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_INPUT
