@@ -109,9 +109,10 @@ def _draw_posture(ax, p, q, zmp, dx=0.0, color="k"):
         ax.plot([a + dx, c + dx], [b, d], "-", color=color, lw=1.6, solid_capstyle="round")
     x, z = physics.mass_positions(kin, q[None, :])
     ax.scatter(x[0] + dx, z[0], s=6 + 60 * p.w / p.w.max(), color="C1", zorder=3)
-    ax.plot([-p.model.heel + dx, p.model.toe + dx], [0, 0], color="C0", lw=3, solid_capstyle="butt")
+    g = -p.model.ankle_height   # the ground (sole) plane, where the ZMP is taken
+    ax.plot([-p.model.heel + dx, p.model.toe + dx], [g, g], color="C0", lw=3, solid_capstyle="butt")
     if np.isfinite(zmp):
-        ax.plot([zmp + dx], [0], marker="^", color="C3", ms=5, zorder=4)
+        ax.plot([zmp + dx], [g], marker="^", color="C3", ms=5, zorder=4)
 
 
 def stick_figure(sol, frames=12, spacing=1 / 14):
@@ -125,7 +126,7 @@ def stick_figure(sol, frames=12, spacing=1 / 14):
         _draw_posture(ax, p, sol.q[k], sol.zmp[k], dx=i * gap)
         ax.text(i * gap, -0.08 * p.model.H, f"{i + 1}", ha="center", fontsize=8)
     ax.set_aspect("equal")
-    ax.axhline(0, color="0.7", lw=0.8, zorder=0)
+    ax.axhline(-p.model.ankle_height, color="0.7", lw=0.8, zorder=0)
     ax.set_yticks([0, round(p.model.H / 2, 2), round(p.model.H, 2)])
     ax.set_xticks([])
     ax.set_ylabel("z [m]")

@@ -429,7 +429,7 @@ def build_model_dict(robot, path, opts: ImportOptions) -> tuple[dict, dict]:
              "swing_ankle": swing_ankle, "links": links, "masses": masses}
     if opts.default_motion:
         model["default_motion"] = opts.default_motion
-    model["urdf"] = {"file": Path(path).name, "sha256": hashlib.sha256(Path(path).read_bytes()).hexdigest(),
+    model["urdf"] = {"file": str(path), "sha256": hashlib.sha256(Path(path).read_bytes()).hexdigest(),
                      "stance_sole": opts.stance_sole, "swing_sole": opts.swing_sole, "up": opts.up,
                      "forward": opts.forward, "axis_tol_deg": opts.axis_tol_deg,
                      "reference": f"srdf:{Path(opts.srdf).name}:{opts.state}" if opts.srdf else "neutral",
