@@ -337,10 +337,11 @@ def foot_and_height(robot, path, a, opts: ImportOptions):
             patch = foot[foot[:, 1] <= foot[:, 1].min() + SOLE_BAND]
             heel, toe = float(-patch[:, 0].min()), float(patch[:, 0].max())
         if H is None:
-            allp = np.vstack([v for v in pts.values() if len(v)]) if pts else np.zeros((0, 2))
-            top = max([float(allp[:, 1].max())] if len(allp) else []
-                      + [float(i["cm"][1]) for i in a["info"].values()])
-            H = top + a["ankle_height"]
+            # the highest of the collision geometry, the joints and the centres of mass
+            tops = [float(v[:, 1].max()) for v in pts.values() if len(v)]
+            tops += [float(i["cm"][1]) for i in a["info"].values()]
+            tops += [float(i["point"][1]) for i in a["info"].values() if "point" in i]
+            H = max(tops) + a["ankle_height"]
     if heel + toe <= 0:
         raise InputError(f"{path}: the stance foot measures heel {heel:g} m + toe {toe:g} m <= 0 from the ankle: "
                          "give --foot-length HEEL,TOE")
@@ -397,12 +398,17 @@ def build_model_dict(robot, path, opts: ImportOptions) -> tuple[dict, dict]:
         name = add_link(gi["name"], parent, vec, joint=gi["joint"], attach=attach, limits=limits)
         if parent == "ground":
             del links[-1]["attach"]
+        length = math.hypot(*vec)
         for kind, ref, pt in targets:
             rel = pt - P
+            along = float(rel @ vec) / length**2                 # fraction of the main link
+            across = abs(rel[0] * vec[1] - rel[1] * vec[0]) / length
             if main is not None and (kind, ref) == main[:2]:
                 where = (name, 1.0)
             elif math.hypot(*rel) <= EPS:
                 where = (name, 0.0)
+            elif main is not None and across <= EPS and 0.0 <= along <= 1.0:
+                where = (name, along)                            # on the main link itself
             else:
                 helper = add_link(f"{gi['name']}_to_{info[ref]['name'] if kind == 'child' else 'cm'}", name, rel,
                                   attach=0.0)
@@ -479,7 +485,7 @@ def to_toml(model: dict, a: dict, source, opts: ImportOptions) -> str:
          f"# Total mass {total:.6g} kg, {len(model['masses'])} mass elements. Edit freely; "
          "`snapopt check FILE --against URDF` compares it with Pinocchio.", ""]
     L.append(f"name = {_v(model['name'])}")
-    L.append(f"H = {_v(model['H'])}  # m, stature: top of the collision geometry above the sole")
+    L.append(f"H = {_v(model['H'])}  # m, stature: top of the collision geometry (or of a joint or centre) above the sole")
     if "default_motion" in model:
         L.append(f"default_motion = {_v(model['default_motion'])}")
     L.append(f"swing_ankle = {_v(model['swing_ankle'])}  # distal end = the swing ankle joint")
