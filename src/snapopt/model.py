@@ -22,7 +22,7 @@ _LINK_KEYS = ("name", "parent", "joint", "length", "attach", "offset", "limits")
 _MASS_KEYS = ("name", "link", "at", "mass", "inertia")
 # the [urdf] table: where an imported model came from and how its joints map onto the URDF's
 # (read by `snapopt check --against`; docs/formats.md)
-_URDF_KEYS = ("file", "stance_sole", "swing_sole", "up", "forward", "axis_tol_deg", "reference",
+_URDF_KEYS = ("file", "sha256", "stance_sole", "swing_sole", "up", "forward", "axis_tol_deg", "reference",
               "signs", "locked")
 
 
@@ -334,8 +334,10 @@ def _urdf_table(pr: Problems, data: dict, joints: set):
     if t is None:
         return None
     pr.unknown_keys(t, _URDF_KEYS, "urdf")
-    for k in ("file", "stance_sole", "swing_sole", "up", "forward", "reference"):
+    for k in ("file", "sha256", "stance_sole", "swing_sole", "reference"):
         pr.string(t, k, "urdf")
+    for k in ("up", "forward"):
+        pr.string(t, k, "urdf", choices=("+x", "-x", "+y", "-y", "+z", "-z"))
     pr.number(t, "axis_tol_deg", "urdf", required=False, default=0.0)
     signs = pr.table(t, "signs", "urdf", what="[urdf.signs], joint = +1 or -1")
     if signs is not None:
