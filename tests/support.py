@@ -47,9 +47,10 @@ def write_model_toml(d: dict, path):
 
 
 def check_recomputation(d: dict) -> None:
-    """Independent of snapopt: ZMP (eq. 7, central differences) and h_n (forward differences)
-    recomputed from ``points`` and ``time`` of a solution.json equal the stored values and lie
-    inside the bounds."""
+    """Independent of snapopt: ZMP (eq. 7 on the ground plane, central differences) and h_n
+    (forward differences) recomputed from ``points``, ``time`` and ``zmp.ankle_height`` of a
+    solution.json equal the stored values and lie inside the bounds; each mass's rotational
+    inertia turns with its link's direction ``points.phi``."""
     t = np.array(d["time"])
     dt = t[1] - t[0]
     G = d["gravity"]
@@ -58,14 +59,18 @@ def check_recomputation(d: dict) -> None:
     x, z = np.array(d["points"]["x"]), np.array(d["points"]["z"])
     ax = (x[2:] - 2 * x[1:-1] + x[:-2]) / dt**2
     az = (z[2:] - 2 * z[1:-1] + z[:-2]) / dt**2
-    zmp = (m * ((az + G) * x[1:-1] - ax * z[1:-1])).sum(1) / (m * (az + G)).sum(1)
+    inertia, phi, d_ankle = np.array(d["points"]["inertia"]), np.array(d["points"]["phi"]), d["zmp"]["ankle_height"]
+    spin_acc = (inertia * (phi[2:] - 2 * phi[1:-1] + phi[:-2]) / dt**2).sum(1)
+    zmp = ((m * ((az + G) * x[1:-1] - ax * z[1:-1])).sum(1) - d_ankle * (m * ax).sum(1) - spin_acc) \
+        / (m * (az + G)).sum(1)
     np.testing.assert_allclose(zmp, np.array(d["zmp"]["x"][1:-1], float), atol=1e-12)
     assert np.all(zmp >= np.array(d["zmp"]["lower"][1:-1]) - 1e-4)
     assert np.all(zmp <= np.array(d["zmp"]["upper"][1:-1]) + 1e-4)
     xd, zd = (x[2:] - x[1:-1]) / dt, (z[2:] - z[1:-1]) / dt
     xc = (m * x[1:-1]).sum(1) / m.sum()
     zc = (m * z[1:-1]).sum(1) / m.sum()
-    h = (m * ((z[1:-1] - zc[:, None]) * xd - (x[1:-1] - xc[:, None]) * zd)).sum(1)
+    h = (m * ((z[1:-1] - zc[:, None]) * xd - (x[1:-1] - xc[:, None]) * zd)).sum(1) \
+        + (inertia * (phi[2:] - phi[1:-1]) / dt).sum(1)
     hn = h / d["momentum"]["scale"]
     np.testing.assert_allclose(hn, np.array(d["momentum"]["normalized"][1:-1], float), atol=1e-12)
     assert np.all(np.abs(hn) <= d["momentum"]["band"] + 1e-4)

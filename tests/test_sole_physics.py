@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import snapopt
+from support import check_recomputation
 from snapopt import physics
 from snapopt.evaluate import criteria
 from snapopt.model import model_from_dict
@@ -139,3 +140,5 @@ def test_talos_walk_is_feasible_with_every_backend(talos_problem, solver):
     mMy = ((az + physics.G) * x[1:-1] - ax * z[1:-1]) @ w - d * (ax @ w) - spin_acc
     np.testing.assert_allclose(sol.zmp[1:-1], mMy / Fz, rtol=1e-9, atol=1e-12)
     assert np.all(mMy / Fz >= -p.model.heel - p.zmp_tol) and np.all(mMy / Fz <= p.model.toe + p.zmp_tol)
+    if solver == "nlp":     # solution.json holds what an independent recomputation needs
+        check_recomputation(sol.to_json_dict())

@@ -138,7 +138,8 @@ class Solution:
             "units": {"time": "s", "q": "rad", "points": "m", "zmp": "m", "mass": "kg", "gravity": "m/s^2",
                       "momentum.normalized": "1 (h_C,y / scale)" if p.motion.band_kind == "normalized"
                       else "kg m^2/s (absolute band, scale = 1)",
-                      "momentum.h_cy": "kg m^2/s", "momentum.scale": "kg m^2/s"},
+                      "momentum.h_cy": "kg m^2/s", "momentum.scale": "kg m^2/s",
+                      "points.inertia": "kg m^2", "points.phi": "rad", "zmp.ankle_height": "m"},
             "time": p.t,
             "joints": list(p.joints),
             "q": self.q,
@@ -147,7 +148,9 @@ class Solution:
             "motion": {"name": p.motion.name, "V": p.motion.V, "band": p.band_n,
                        "band_kind": p.motion.band_kind, "height": p.motion.height,
                        "H_used": p.height, "definition": p.motion.to_dict()},
-            "points": {"names": p.model.mass_names, "mass": p.w, "x": e["x"], "z": e["z"]},
+            "points": {"names": p.model.mass_names, "mass": p.w, "x": e["x"], "z": e["z"],
+                       "inertia": p.model.inertia_vector,
+                       "phi": physics.link_directions(p.kin, self.q) @ p.kin.E.T},
             "swing_ankle": {"x": e["ankle"][:, 0], "z": e["ankle"][:, 1],
                             "x_ref": p.ankle_ref[:, 0], "z_ref": p.ankle_ref[:, 1]},
             "zmp": _zmp_block(p, e),
@@ -202,7 +205,7 @@ def _shortfalls(p: Problem, m: dict) -> list[str]:
 
 
 def _zmp_block(p: Problem, e: dict) -> dict:
-    return {"x": e["zmp"], "lower": p.zmp_lower, "upper": p.zmp_upper}
+    return {"x": e["zmp"], "lower": p.zmp_lower, "upper": p.zmp_upper, "ankle_height": p.ankle_height}
 
 
 def _momentum_block(p: Problem, e: dict) -> dict:
