@@ -546,6 +546,17 @@ def real_messages() -> list[tuple[str, str]]:
             ("`--out` is an existing file: `--out pyproject.toml`", run(["solve", "--out", "pyproject.toml"])),
             ("`--out` under a file: `--out pyproject.toml/sub`", run(["solve", "--out", "pyproject.toml/sub"])),
         ]
+        biped = "tests/data/urdf/planar_biped.urdf"
+        imp = ["import-urdf", biped, "--out", "/nonexistent/m.toml"]
+        rows += [
+            (f"import-urdf with a sole frame the URDF lacks (the Talos default on `{biped}`)", run(imp)),
+            ("import-urdf with both soles on one foot", run(imp + ["--stance-sole", "l_sole", "--swing-sole", "l_sole"])),
+            ("import-urdf whose axes leave no joint about the sagittal normal: `--forward +y`",
+             run(imp + ["--stance-sole", "l_sole", "--swing-sole", "r_sole", "--forward", "+y"])),
+            ("import-urdf with `--up +x --forward +x`", run(imp + ["--up", "+x"])),
+            ("check --against with a model that was not imported",
+             run(["check", "src/snapopt/data/models/paper.toml", "--against", biped])),
+        ]
     finally:
         os.chdir(cwd)
     return rows
@@ -625,7 +636,7 @@ def test_check_follows_a_models_default_motion(tmp_path, capsys):
     bad.write_text(src.replace('default_motion = "walk"', 'default_motion = "nope"'))
     code, _, err = cli(["check", bad], capsys)
     assert code == 2 and err.strip() == (f"error: {bad}: default_motion: nope: no bundled motion of that name "
-                                         "(bundled: kid_walk, walk)")
+                                         "(bundled: kid_walk, talos_walk, walk)")
     offset = tmp_path / "offset.toml"     # a foot window ahead of the ankle: heel < 0
     offset.write_text(src.replace("heel = 0.07", "heel = -0.02"))
     code, out, _ = cli(["check", offset], capsys)

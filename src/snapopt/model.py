@@ -276,9 +276,9 @@ def model_from_dict(data: dict, source: str = "<dict>") -> Model:
                               (math.radians(lim[0]), math.radians(lim[1]))))
     # A root link without a joint and without children is fixed to the ground (e.g. the
     # stance foot's own mass); exactly one other root, the stance shank, carries the tree.
-    parents = {t.get("parent") for _, t in raw_links}
+    parents = {t.get("parent") for _, t in raw_links if isinstance(t.get("parent"), str)}
     roots = [i for i, t in raw_links if t.get("parent") == "ground"
-             and ("joint" in t or t.get("name") in parents)]
+             and ("joint" in t or (isinstance(t.get("name"), str) and t["name"] in parents))]
     if raw_links and len(roots) != 1:
         pr.add("links", "exactly one link must have parent = \"ground\" (the stance shank), "
                f"found {len(roots)}" + (f" (links{roots})" if roots else ""))

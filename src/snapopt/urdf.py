@@ -87,7 +87,8 @@ def frame_id(robot, name: str, path, flag: str) -> int:
     """The id of frame ``name``, or an InputError naming the flag that gave it."""
     fid = robot.getFrameId(name)
     if fid >= robot.nframes:
-        names = [f.name for f in robot.frames]
+        import pinocchio as pin
+        names = [f.name for f in robot.frames if f.type in (pin.FrameType.BODY, pin.FrameType.OP_FRAME)]
         hint = [n for n in names if "sole" in n or "foot" in n]
         raise InputError(f"{path}: {flag}: no frame {name!r} in the URDF{did_you_mean(name, names)}"
                          + (f" (frames that look like soles or feet: {', '.join(hint[:8])})" if hint else ""))

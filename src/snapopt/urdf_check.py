@@ -28,7 +28,7 @@ class PinSide:
         u = model.urdf
         if u is None:
             raise InputError(f"{model.source}: urdf: the model has no [urdf] table (only a model written by "
-                             "`snapopt import-urdf` maps onto a URDF)")
+                             "snapopt import-urdf maps onto a URDF)")
         self.robot, self.path = load_robot(urdf_path)
         self.data = self.robot.createData()
         r = self.robot
