@@ -8,10 +8,14 @@ swing foot speeds up through the step (x = s - 0.5 s (1 - s) of the way at time 
 which keeps the reference's h_C near zero; its ZMP leaves the foot by 15 mm.  Every target is met by a
 least-squares solve (scipy) on snapopt's planar forward kinematics of the model.
 
-    python examples/talos_walk_ik.py [OUT.toml]   # default: prints the TOML
+    python examples/talos_walk_ik.py [OUT_DIR]   # default ./talos-out
+
+writes OUT_DIR/talos_walk.toml (the bundled motion is this file), solves it with the
+iterative scheme and writes the solution and its figures there.
 """
 import math
 import sys
+from pathlib import Path
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -68,7 +72,8 @@ def solve_posture(model, s, guess):
     return full(r.x), r.x
 
 
-def main():
+def motion_text() -> str:
+    """The talos_walk motion file."""
     model = snapopt.load_model("talos")
     guess = np.radians([10.0, -30.0, 20.0, 0.0, -20.0, 30.0, -10.0])
     lines = ["# One single-support step of the talos model (left foot down), snapshots by inverse",
@@ -81,12 +86,18 @@ def main():
         q, guess = solve_posture(model, s, guess)
         lines += ["", "[[snapshots]]", f"t = {s * DURATION:g}", "[snapshots.angles]"]
         lines += [f"{j} = {math.degrees(v):.6f}" for j, v in zip(model.joints, q)]
-    text = "\n".join(lines) + "\n"
-    if len(sys.argv) > 1:
-        with open(sys.argv[1], "w", encoding="utf-8") as f:
-            f.write(text)
-    else:
-        print(text, end="")
+    return "\n".join(lines) + "\n"
+
+
+def main():
+    out = Path(sys.argv[1] if len(sys.argv) > 1 else "talos-out")
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "talos_walk.toml"
+    path.write_text(motion_text(), encoding="utf-8")
+    sol = snapopt.solve(snapopt.Problem("talos", path), solver="iterative")
+    print(f"{path}: {sol.status}, feasible={sol.feasible}, {sol.iterations} iterations")
+    sol.save(out)
+    snapopt.plot.report(sol, out)
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@
 Plus the bundled talos model, which uses both, solved by every backend.
 """
 import math
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -122,6 +123,17 @@ def test_talos_uses_sole_plane_and_inertia(talos_problem):
     for dx in (-p.model.heel, p.model.toe):
         corner_z = az[:, 0] + dx * -np.sin(foot) - d * np.cos(foot)   # (dx, -d) turned by foot about +y
         assert corner_z.min() >= -d - 1e-9
+
+
+def test_bundled_talos_walk_is_the_ik_scripts_output():
+    import importlib.util
+    from importlib import resources
+    path = Path(__file__).parent.parent / "examples" / "talos_walk_ik.py"
+    spec = importlib.util.spec_from_file_location("talos_walk_ik", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    bundled = (resources.files("snapopt") / "data" / "motions" / "talos_walk.toml").read_text(encoding="utf-8")
+    assert mod.motion_text() == bundled
 
 
 @pytest.mark.parametrize("solver", ["iterative", "nlp", "qp"])
