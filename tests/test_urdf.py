@@ -216,3 +216,16 @@ def test_missing_pinocchio_says_what_to_install(monkeypatch):
 def test_foot_length_and_height_overrides():
     _, m = imported("planar_biped.urdf", foot_length=(0.05, 0.1), height=1.5)
     assert (m.heel, m.toe, m.H) == (0.05, 0.1, 1.5)
+
+
+def test_srdf_state_sets_the_locked_joints_only():
+    _, m = imported("tilted_knee.urdf", axis_tol_deg=0.005, srdf=str(DATA / "tilted_knee.srdf"), state="bent")
+    assert m.urdf["locked"] == {"l_knee": pytest.approx(0.3, abs=1e-15)}
+    assert m.urdf["reference"] == "srdf:tilted_knee.srdf:bent"
+    assert "torso_pitch" in m.joints                    # kept: at the URDF zero, not the state's 0.2
+    # the knee held bent: everything above it leans back 0.3 rad (about +y) on the shank
+    hip = np.array([0.4 * math.sin(-0.3), 0.4 + 0.4 * math.cos(0.3)])
+    np.testing.assert_allclose(mass_xz(m)["pelvis"], hip + 0.05 * np.array([math.sin(-0.3), math.cos(0.3)]),
+                               atol=1e-5)             # the knee axis is 0.01 deg off y: 5e-6 m here
+    with pytest.raises(InputError, match=r"no state 'bend' \(did you mean 'bent'\?\)"):
+        imported("tilted_knee.urdf", srdf=str(DATA / "tilted_knee.srdf"), state="bend")

@@ -160,7 +160,7 @@ def reference_configuration(robot, path, opts: ImportOptions):
             pin.loadReferenceConfigurations(robot, str(srdf), False)
         except (RuntimeError, ValueError) as e:
             raise InputError(f"{srdf}: not an SRDF that Pinocchio can read: {one_line(e)}") from None
-        names = list(robot.referenceConfigurations.keys())
+        names = [e.key() for e in robot.referenceConfigurations]
         state = opts.state or (names[0] if len(names) == 1 else None)
         if state is None or state not in names:
             raise InputError(f"{srdf}: --state: " + (f"no state {state!r}{did_you_mean(state, names)}" if state
