@@ -340,7 +340,11 @@ def cmd_check(args) -> int:
                 extra = f", default motion {mo.name!r} (checked)"
             print(f"{path}: model {m.name!r}: {len(m.links)} links, {m.n_joints} joints "
                   f"({', '.join(m.joints)}), {len(m.masses)} masses, {m.total_mass:g} kg, H {m.H:g} m, "
-                  f"foot [{-m.heel:g}, {m.toe:g}] m, swing ankle at the end of {m.swing_ankle!r}{extra}")
+                  f"foot [{-m.heel:g}, {m.toe:g}] m"
+                  + (f", ankle {m.ankle_height:g} m above the ground" if m.ankle_height else "")
+                  + (f", rotational inertia on {int((m.inertia_vector > 0).sum())} masses"
+                     if m.inertia_vector.any() else "")
+                  + f", swing ankle at the end of {m.swing_ankle!r}{extra}")
         else:
             pr = Problems(str(path))
             model = None
