@@ -48,8 +48,11 @@ _FLAGS = ("paper_exact", "verbose")
 EXPLODE = 50.0  # a step over EXPLODE * max_step_rad means the linear systems blew up
 
 
-def _violations(p: Problem, x, z):
-    c = criteria(p, x, z)
+def _violations(p: Problem, x, z, q):
+    # -M_y and h_C include the ankle-height and spin terms of the current iterate; the
+    # balance and momentum steps below move the point masses to close the gap to the bounds
+    # and so treat those terms as known (docs/formats.md, "ZMP on the sole").
+    c = criteria(p, x, z, q)
     return c["zmp_violation"], c["momentum_violation"], c["Fz"], c["minus_My"], c["h"]
 
 
@@ -259,7 +262,7 @@ def _backtrack(p: Problem, q, step, score, tries: int):
         if i == tries:
             break
         x, z = physics.mass_positions(p.kin, q1)
-        zv, hv = _violations(p, x, z)[:2]
+        zv, hv = _violations(p, x, z, q1)[:2]
         if _score(p, zv, hv) < score:
             break
         t *= 0.5
@@ -341,7 +344,7 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
     held = np.zeros(len(p.w), bool)    # masses whose A_i of eq. (39) was singular (paper step)
     while True:
         x, z = physics.mass_positions(p.kin, q)
-        zv, hv, Fz, mMy, h = _violations(p, x, z)
+        zv, hv, Fz, mMy, h = _violations(p, x, z, q)
         zmax, hmax = float(zv.max()), float(hv.max())
         score = _score(p, zv, hv)
         history.append({"iteration": it, "max_zmp_violation_m": zmax, "max_momentum_violation": hmax,
@@ -391,7 +394,7 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
             q1 = q.copy()
             q1[1:-1] += step
             x, z = physics.mass_positions(p.kin, q1)
-            h = physics.momentum_trajectory(x, z, p.w, p.dt)
+            h = physics.momentum_trajectory(x, z, p.w, p.dt, p.spin, q1)
             if o["momentum_step"] == "paper":
                 dx, held_now = _momentum_dx(p, x, z, h, alpha, o["momentum_margin"])
                 held |= held_now
