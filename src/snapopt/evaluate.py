@@ -44,7 +44,8 @@ def evaluate(problem: Problem, q: np.ndarray) -> dict:
     inner = slice(1, K)
     zmp_v, mom_v = c["zmp_violation"], c["momentum_violation"]
     ankle_err = np.linalg.norm(ankle - p.ankle_ref, axis=1)
-    lim_v = np.maximum.reduce([p.limits[:, 0] - q, q - p.limits[:, 1], np.zeros_like(q)])
+    # per-sample bounds (the model's limits, or a fixed posture: Problem.fix_samples)
+    lim_v = np.maximum.reduce([p.q_lower - q, q - p.q_upper, np.zeros_like(q)])
     acc = (q[2:] - 2 * q[1:-1] + q[:-2]) / p.dt**2
     finite = bool(np.all(np.isfinite(q)) and np.all(np.isfinite(zmp[inner])) and np.all(np.isfinite(fz[inner]))
                   and np.all(np.isfinite(h[inner])) and np.all(fz[inner] > 0))

@@ -67,8 +67,7 @@ class Formulation:
         self.p = ca.vertcat(ca.reshape(qref, -1, 1), lo.T, hi.T, band, ca.reshape(aref, -1, 1), dt)
         self.lbg = np.tile([0.0, 0.0, -1.0, -ANKLE_BOX_MM, -ANKLE_BOX_MM, FZ_MIN], K - 1)
         self.ubg = np.tile([BIG, BIG, 1.0, ANKLE_BOX_MM, ANKLE_BOX_MM, BIG], K - 1)
-        self.lbx = np.tile(pb.limits[:, 0], K - 1)
-        self.ubx = np.tile(pb.limits[:, 1], K - 1)
+        self.lbx, self.ubx = self.bounds_x(pb)
         self.n_p = int(self.p.shape[0])
         self.stage = _stage_function(pb, fns)
 
@@ -103,6 +102,13 @@ class Formulation:
         return np.concatenate([pb.q_ref.ravel(),  # sample by sample = q_ref [n, K+1] column-major
                                pb.zmp_lower[1:-1], pb.zmp_upper[1:-1], [pb.band],
                                pb.ankle_ref[1:-1].ravel(), [pb.dt]])
+
+    def bounds_x(self, pb: Problem) -> tuple[np.ndarray, np.ndarray]:
+        """The variable bounds (lbx, ubx) of ``pb``: its per-sample joint bounds q_lower,
+        q_upper at the interior samples (equal where a sample is fixed). ``lbx``/``ubx`` hold
+        those of the problem this was built for; a solve passes its own problem's."""
+        return (np.asarray(pb.q_lower, float)[1:-1].ravel().copy(),
+                np.asarray(pb.q_upper, float)[1:-1].ravel().copy())
 
     def x_of(self, q: np.ndarray) -> np.ndarray:
         """Interior samples of a trajectory [K+1, n] as the variable vector."""

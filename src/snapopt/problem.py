@@ -69,8 +69,10 @@ class Problem:
     ``zmp_upper`` [K+1] m (constant -L1, L2 in single support); ``band`` on |h_C,y| in
     kg·m²/s and ``scale`` (M·H·V, or 1 for an absolute band) so that h_n = h_C,y/scale;
     ``ankle_ref`` [K+1, 2] m, the swing-ankle path to keep; ``limits`` [n, 2] rad;
-    ``q_start``, ``q_end`` the fixed end postures; ``weights`` [n] and ``smoothness``
-    (lambda, s^4) of the objective.
+    ``q_lower``, ``q_upper`` [K+1, n] rad, the bounds of every sample (the model's limits at
+    every sample unless ``fix_samples`` fixed some: lower = upper = the posture); ``q_start``,
+    ``q_end`` the fixed end postures; ``weights`` [n] and ``smoothness`` (lambda, s^4) of the
+    objective.
     """
 
     def __init__(self, model: Model | str, motion: Motion | str, sample_time: float | None = None,
@@ -99,6 +101,8 @@ class Problem:
         self.limits = self.model.limits
         self.q_ref = np.clip(self.q_ref, self.limits[:, 0], self.limits[:, 1])
         self.q_start, self.q_end = self.q_ref[0].copy(), self.q_ref[-1].copy()
+        self.q_lower = np.tile(self.limits[:, 0], (self.K + 1, 1))
+        self.q_upper = np.tile(self.limits[:, 1], (self.K + 1, 1))
         self.kin = self.model.kinematics()
         self.w = self.model.mass_vector
         self.zmp_lower = np.full(self.K + 1, -self.model.heel)
@@ -141,6 +145,45 @@ class Problem:
         """Keep ``msg`` in ``warnings`` (and so in solution.json) and issue it."""
         self.warnings.append(msg)
         warnings.warn(msg, category, stacklevel=3)
+
+    def fix_samples(self, samples, postures) -> None:
+        """Fix the samples ``samples`` (indices into ``t``) to ``postures`` [len(samples), n] rad
+        through the per-sample bounds (q_lower = q_upper = the posture).
+
+        Samples 0 and K are fixed by the formulation at q_ref[0] and q_ref[K]; fixing one of
+        them here also sets that row of q_ref (the objective does not weigh the end samples'
+        deviation). A posture outside the model's limits is an InputError.
+        """
+        idx = np.atleast_1d(np.asarray(samples))
+        if idx.dtype.kind not in "iu" or idx.ndim != 1:
+            raise InputError(f"fix_samples: samples: expected integer sample indices, got {samples!r}")
+        post = np.asarray(postures, dtype=float).reshape(len(idx), -1) if len(idx) else np.zeros((0, self.n))
+        if post.shape != (len(idx), self.n):
+            raise InputError(f"fix_samples: postures: expected [{len(idx)}, {self.n}] angles, got {post.shape}")
+        for i, k in enumerate(idx):
+            if not 0 <= k <= self.K:
+                raise InputError(f"fix_samples: samples: {k} is not in 0..{self.K}")
+            if not np.all(np.isfinite(post[i])):
+                raise InputError(f"fix_samples: postures: non-finite angle at sample {k}")
+            lo, hi = self.limits[:, 0], self.limits[:, 1]
+            bad = np.flatnonzero((post[i] < lo - 1e-12) | (post[i] > hi + 1e-12))
+            if bad.size:
+                j = bad[0]
+                raise InputError(f"fix_samples: postures: joint {self.joints[j]} at sample {k} is "
+                                 f"{math.degrees(post[i, j]):.3f} deg, outside its limits "
+                                 f"[{math.degrees(lo[j]):g}, {math.degrees(hi[j]):g}] deg")
+        post = np.clip(post, self.limits[:, 0], self.limits[:, 1])
+        self.q_lower[idx] = post
+        self.q_upper[idx] = post
+        for i, k in enumerate(idx):
+            if k in (0, self.K):
+                self.q_ref[k] = post[i]
+        self.q_start, self.q_end = self.q_ref[0].copy(), self.q_ref[-1].copy()
+
+    @property
+    def fixed(self) -> np.ndarray:
+        """[K+1, n] bool: the joint angles that the bounds fix (q_lower == q_upper)."""
+        return self.q_lower == self.q_upper
 
     @property
     def n(self) -> int:

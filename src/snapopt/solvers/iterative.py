@@ -187,11 +187,12 @@ def _joint_step(p: Problem, q, dx, paper_exact: bool, vertical_weight: float = 0
         sol = np.linalg.solve(KKT, np.concatenate([rhs_top, rhs_bot], axis=1)[..., None])[..., 0]
         step = sol[:, :n]
         new = qi + step
-        over = (new > p.limits[:, 1]) | (new < p.limits[:, 0])
+        lo, hi = p.q_lower[1:-1], p.q_upper[1:-1]       # per-sample bounds (fixed: lo = hi)
+        over = (new > hi) | (new < lo)
         if not np.any(over & free):
             break
         free &= ~over
-        target = np.where(free, 0.0, np.clip(new, p.limits[:, 0], p.limits[:, 1]) - qi)
+        target = np.where(free, 0.0, np.clip(new, lo, hi) - qi)
     return step
 
 
@@ -249,6 +250,8 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
                          f"({0.5 * width * 1000:g} mm), got {o['zmp_margin'] * 1000:g} mm")
     t0 = time.perf_counter()
     q = (p.q_ref if q0 is None else np.asarray(q0, float)).copy()
+    fixed = p.fixed
+    q[fixed] = p.q_lower[fixed]          # a fixed sample (Problem.fix_samples) never moves
     history, status, message = [], "max_iterations", ""
     best = np.inf
     best_q, best_it, best_score = q.copy(), 0, np.inf   # the least-violating iterate (reported if not converged)
@@ -311,7 +314,8 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
             break
         q1[1:-1] += step2
         if not o["paper_exact"]:
-            q1 = np.clip(q1, p.limits[:, 0], p.limits[:, 1])
+            q1 = np.clip(q1, p.q_lower, p.q_upper)
+        q1[fixed] = p.q_lower[fixed]
         q = q1
     info = {"reported_iteration": it}
     if status != "converged" and best_it != it and np.all(np.isfinite(best_q)):

@@ -461,7 +461,8 @@ def solve(problem: Problem, max_iter=None, warm_start="reference", ipopt_options
     else:
         raise InputError(f"nlp: warm_start: expected 'reference', 'iterative' or a Solution, "
                          f"got {warm_start!r}")
-    x0 = np.clip(np.asarray(x0, float), F.lbx, F.ubx)
+    lbx, ubx = F.bounds_x(p)      # the problem's per-sample joint bounds (fixed samples: equal)
+    x0 = np.clip(np.asarray(x0, float), lbx, ubx)
 
     ipopt = {"sb": "yes", "print_level": 5 if verbose else 0, "max_iter": DEFAULT_MAX_ITER}
     ipopt.update(IPOPT_DEFAULTS)
@@ -475,7 +476,7 @@ def solve(problem: Problem, max_iter=None, warm_start="reference", ipopt_options
         S = b.solvers[key] = _create_solver(b, ipopt, user, verbose)
         build_time += time.perf_counter() - t_create
 
-    args = dict(x0=x0, p=F.params(p), lbx=F.lbx, ubx=F.ubx, lbg=F.lbg, ubg=F.ubg)
+    args = dict(x0=x0, p=F.params(p), lbx=lbx, ubx=ubx, lbg=F.lbg, ubg=F.ubg)
     if lam_g0 is not None:
         args.update(lam_x0=lam_x0, lam_g0=lam_g0)
     b.recorder.rows = []
@@ -502,7 +503,7 @@ def solve(problem: Problem, max_iter=None, warm_start="reference", ipopt_options
     solve_time = float(stats.get("t_wall_total", wall))
     x = np.asarray(r["x"], float).ravel()
     # Ipopt's honor_original_bounds already projects x into the limits; clip the last ulp.
-    q = F.q_of(np.clip(x, F.lbx, F.ubx), p)
+    q = F.q_of(np.clip(x, lbx, ubx), p)
     info.update(return_status=rs, iter_count=iters, t_wall=solve_time,
                 t_proc=float(stats.get("t_proc_total", 0.0)), objective_ipopt=float(r["f"]),
                 built=bool(built), derivatives_build_time_s=b.build_time_s, warm_start=start,

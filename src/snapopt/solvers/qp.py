@@ -91,7 +91,7 @@ _OSQP_SETTINGS = {
     "adaptive_rho_fraction": (float, _POS), "check_termination": (int, _NONNEG),
     "check_dualgap": (bool, None), "scaled_termination": (bool, None), "time_limit": (float, _NONNEG),
 }
-_OPTIONS = ("max_iter", "osqp_options", "verbose")
+_OPTIONS = ("max_iter", "osqp_options", "verbose", "q0")
 
 # ---- built once per problem shape ----
 _CACHE_SIZE = 8
@@ -339,8 +339,9 @@ def _lin_viol(gl, lbg, ubg, tol=0.0):
     return float(np.sum(np.maximum(lbg - gl - tol, 0.0)) + np.sum(np.maximum(gl - ubg - tol, 0.0)))
 
 
-def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **unknown) -> Solution:
-    """SQP from the reference trajectory, one OSQP QP per step. Returns a Solution."""
+def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, q0=None, **unknown) -> Solution:
+    """SQP from the reference trajectory (or ``q0`` [K+1, n], e.g. a shifted previous plan),
+    one OSQP QP per step. Returns a Solution."""
     if unknown:
         first = sorted(unknown)[0]
         raise InputError(f"qp: unknown option(s) {', '.join(sorted(unknown))}{did_you_mean(first, _OPTIONS)}; "
@@ -362,7 +363,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
     lbg, ubg = np.asarray(F.lbg, float), np.asarray(F.ubg, float)
     lbg = np.where(lbg <= -BIG, -np.inf, lbg)
     ubg = np.where(ubg >= BIG, np.inf, ubg)
-    lbx, ubx = np.asarray(F.lbx, float), np.asarray(F.ubx, float)
+    lbx, ubx = F.bounds_x(p)      # the problem's per-sample joint bounds (fixed samples: equal)
     ctx = {"ng_per": F.ng_per, "band_n": p.band_n,
            "width": np.asarray(p.zmp_upper[1:-1] - p.zmp_lower[1:-1], float)}
     J = sp.csc_matrix((np.zeros(len(b.J_row)), b.J_row, b.J_colind), shape=(ng, nx))
@@ -398,7 +399,11 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
     def qvec(pt, mu):
         return np.concatenate([pt.grad, np.full(ng, mu)])
 
-    cur = _Point(ev, np.clip(F.x_of(p.q_ref), lbx, ubx), lbg, ubg, ctx)
+    if q0 is not None:
+        q0 = np.asarray(q0, float)
+        if q0.shape != p.q_ref.shape or not np.all(np.isfinite(q0)):
+            raise InputError(f"qp: q0: expected [{p.K + 1}, {p.n}] finite angles, got shape {q0.shape}")
+    cur = _Point(ev, np.clip(F.x_of(p.q_ref if q0 is None else q0), lbx, ubx), lbg, ubg, ctx)
     J.data = cur.Jnz
     mu, delta = MU0, DELTA0
     A = sp.csc_matrix((Ax_of(cur), b.A_indices, b.A_indptr), shape=(m, nx + ng))
