@@ -1,0 +1,389 @@
+"""Online mode: segment-wise re-planning as a receding horizon (the paper's §5).
+
+The paper closes by proposing to compute the motion in segments and to adjust each one
+during execution. Here that is a receding horizon on the Problem's own grid:
+
+- a *window* is the sub-motion over ``window`` seconds of the full grid (same dt, the full
+  problem's q_ref rows, ZMP bounds, swing-ankle path and band; ``window_problem``). Its
+  last sample is fixed at the reference, and every sample already committed is fixed at
+  the posture executed there through the Problem's per-sample bounds (``fix_samples``):
+  the last two committed samples set the position and the velocity at which the new plan
+  starts (the criteria use central and forward differences, eqs. 19 and 37);
+- each ``Planner.step`` solves one window from the state reached (the plan's own, or a
+  measured one), warm-started from the previous plan, and commits the next ``commit``
+  seconds of it. Windows keep one length (near the end they stop moving and the committed
+  part of them grows), so a backend builds its derivatives once;
+- a step whose solve takes longer than the commit period is a missed deadline (counted and
+  reported); a window whose answer the evaluator rejects is not used: the previous plan's
+  tail is committed instead (as PlaCo's ``replan`` keeps its last trajectory) and the
+  Segment says so.
+
+``Planner.run`` goes over the whole motion and returns the executed trajectory as a
+Solution of the full Problem, judged by the evaluator like any other.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import statistics
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InputError
+from .problem import Problem
+from .solution import Solution
+from .solvers.registry import get_solver
+
+WINDOW_S = 0.6   # s: the window (the issue's prototype: 0.6 s kept the objective within 1 %)
+COMMIT_S = 0.1   # s: committed per solve, the real-time budget of one solve
+
+
+def window_problem(problem: Problem, k0: int, k1: int, fixed=None) -> Problem:
+    """The sub-motion of ``problem`` over its samples k0..k1 (t[k0]..t[k1]), as a Problem.
+
+    Every per-sample array (first dimension K+1: q_ref, ZMP bounds, swing-ankle path, joint
+    bounds, ...) is cut to rows k0..k1; dt, band, scale, tolerances and weights are the full
+    problem's. Sample 0 and the last sample of the window are fixed by the formulation at
+    the window's q_ref rows (the full reference at k1). ``fixed``: {full-grid sample: posture}
+    fixed through the bounds (and, for sample k0, in q_ref too). The window's ``offset`` is k0.
+    """
+    K = problem.K
+    if not (0 <= k0 < k1 <= K) or k1 - k0 < 2:
+        raise InputError(f"window: samples {k0}..{k1} are not a window of 0..{K} with 2 intervals or more")
+    w = copy.copy(problem)
+    for name, value in vars(problem).items():
+        if (isinstance(value, np.ndarray) and value.ndim >= 1 and value.shape[0] == K + 1
+                and name not in ("weights", "w", "limits")):
+            setattr(w, name, value[k0:k1 + 1].copy())
+    w.K = k1 - k0
+    w.warnings = list(problem.warnings)
+    w.q_start, w.q_end = w.q_ref[0].copy(), w.q_ref[-1].copy()
+    w.offset = k0
+    if fixed:
+        ks = sorted(fixed)
+        w.fix_samples(np.array([k - k0 for k in ks]), np.array([fixed[k] for k in ks]))
+    return w
+
+
+@dataclass
+class State:
+    """A measured state at the last committed sample: that posture ``q`` [n] rad and the one
+    a sample before, ``q_prev`` [n] rad (from joint velocities: ``State.from_velocity``)."""
+
+    q: np.ndarray
+    q_prev: np.ndarray
+
+    @classmethod
+    def from_velocity(cls, q, qdot, dt: float) -> "State":
+        """A posture q [n] rad and joint velocities qdot [n] rad/s, converted with the grid's
+        dt to the posture one sample before (q - dt qdot, the backward difference)."""
+        q = np.asarray(q, float)
+        return cls(q=q, q_prev=q - float(dt) * np.asarray(qdot, float))
+
+
+@dataclass
+class Perturbation:
+    """A push of the measured state off the plan at time ``time`` s (at the first committed
+    sample at or after it): joint ``joint`` moved by ``degrees``. ``kind`` "offset": both
+    last postures move (the robot is found off its plan, at the planned velocity);
+    "velocity": only the last one (a velocity kick of degrees/dt)."""
+
+    time: float
+    joint: str
+    degrees: float
+    kind: str = "offset"
+
+
+@dataclass
+class Segment:
+    """One step of the planner: the samples it committed and how the window went.
+
+    ``samples`` [m] indices of the full grid, ``t`` [m] s and ``q`` [m, n] rad the committed
+    samples; ``window`` (k0, k1) the window's samples on the full grid; ``solution`` the
+    window's Solution (a Problem over the window); ``solve_time_s`` the backend call's wall
+    time, ``step_time_s`` the whole step's (window set-up included), compared with the
+    commit period for ``deadline_missed``; ``fallback``: the window was rejected and the
+    previous plan's tail was committed; ``plan`` [K+1, n] the plan of the whole motion after
+    the step (committed samples, the window's answer, the reference beyond).
+    """
+
+    index: int
+    samples: np.ndarray
+    t: np.ndarray
+    q: np.ndarray
+    window: tuple
+    solution: Solution | None
+    solve_time_s: float
+    step_time_s: float
+    deadline_missed: bool
+    fallback: bool
+    measured: bool
+    message: str = ""
+    plan: np.ndarray | None = field(default=None, repr=False)
+
+
+class Planner:
+    """A receding-horizon planner over ``problem``: windows of ``window`` s re-solved with
+    backend ``solver`` every ``commit`` s (both rounded to whole samples of the grid).
+
+    ``prepare`` solves the first window once at construction (the segment "computed in
+    advance" of the paper's §5), so that no step pays the backend's one-off build; its
+    time is ``prepare_time_s``. ``solver_options`` go to the backend unchanged.
+    """
+
+    def __init__(self, problem: Problem, solver: str = "nlp", window: float = WINDOW_S,
+                 commit: float = COMMIT_S, prepare: bool = True, **solver_options):
+        self.problem = p = problem
+        self.solver = solver
+        self.backend = get_solver(solver)
+        self.solver_options = dict(solver_options)
+        for name, v in (("window", window), ("commit", commit)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise InputError(f"online: {name}: expected a number of seconds > 0, got {v!r}")
+        self.W = min(max(2, int(round(window / p.dt))), p.K)
+        self.m = max(1, int(round(commit / p.dt)))
+        if self.m >= self.W - 1 and self.W < p.K:
+            raise InputError(f"online: commit {commit:g} s ({self.m} samples) must be shorter than the window "
+                             f"{window:g} s ({self.W} samples) by 2 samples or more")
+        self.window_s, self.commit_s = self.W * p.dt, self.m * p.dt
+        self.executed = p.q_ref.copy()        # rows 0..c: what was executed (committed or measured)
+        self.plan = p.q_ref.copy()            # the current plan of the whole motion
+        self.c = 0                            # the last committed sample
+        self.segments: list[Segment] = []
+        self._last: Solution | None = None    # the last accepted window Solution
+        self.prepare_time_s = 0.0
+        if prepare:
+            t0 = time.perf_counter()
+            k0, k1 = self._window()
+            sol = self._solve(window_problem(p, k0, k1, {0: self.executed[0]}), None)
+            if sol.feasible:
+                self._last = sol
+                self.plan[k0:k1 + 1] = sol.q
+            self.prepare_time_s = time.perf_counter() - t0
+
+    @property
+    def done(self) -> bool:
+        return self.c >= self.problem.K
+
+    def _window(self) -> tuple[int, int]:
+        """The window's samples (k0, k1): from the sample before the last committed one, W
+        intervals long; near the end it stays at (K - W, K)."""
+        K = self.problem.K
+        k0 = max(0, min(self.c - 1, K - self.W))
+        return k0, k0 + self.W
+
+    def _guess(self, win: Problem) -> Solution | np.ndarray:
+        """The starting point: the current plan over the window (the previous window's answer
+        shifted onto the new one, the reference beyond it), in the form the backend takes."""
+        k0 = win.offset
+        q0 = np.clip(self.plan[k0:k0 + win.K + 1], win.q_lower, win.q_upper)
+        return q0
+
+    def _solve(self, win: Problem, q0) -> Solution:
+        opts = dict(self.solver_options)
+        if q0 is not None:
+            if self.solver == "nlp":
+                opts["warm_start"] = self._nlp_start(win, q0)
+            elif self.solver in ("iterative", "qp"):
+                opts["q0"] = q0
+        return self.backend(win, **opts)
+
+    def _nlp_start(self, win: Problem, q0: np.ndarray) -> Solution:
+        """A Solution of ``win`` at ``q0`` (the NLP starts at a previous Solution's q when the
+        reference is the same) carrying the last window's multipliers, shifted by the samples
+        the window moved, zero where the new window has no counterpart."""
+        start = Solution(problem=win, solver="online-guess", q=q0, status="failed", iterations=0,
+                         solve_time_s=0.0)
+        last = self._last
+        warm = getattr(last, "warm", None) if last is not None else None
+        if warm is not None and last.problem.K == win.K:
+            from .formulation import NG_PER
+            n, m = win.n, win.K - 1
+            s = win.offset - last.problem.offset
+            lam_x = np.zeros((m, n))
+            lam_g = np.zeros((m, NG_PER))
+            old_x = warm["lam_x"].reshape(m, n)
+            old_g = warm["lam_g"].reshape(m, NG_PER)
+            if s < m:
+                lam_x[:m - s] = old_x[s:]
+                lam_g[:m - s] = old_g[s:]
+            start.warm = {"x": win.q_ref[1:-1].ravel(), "lam_x": lam_x.ravel(), "lam_g": lam_g.ravel()}
+        return start
+
+    def step(self, measured_state: State | dict | None = None) -> Segment:
+        """Solve the window from the state reached and commit the next samples.
+
+        ``measured_state``: None (the plan's own state), a State, or a mapping with ``q`` and
+        either ``q_prev`` (the posture a sample before) or ``qdot`` (rad/s). It replaces the
+        last two executed postures (at the first step, before anything is committed, only
+        ``q`` is used: it replaces the start posture).
+        """
+        if self.done:
+            raise InputError("online: step: the motion is over (every sample is committed)")
+        t_start = time.perf_counter()
+        p = self.problem
+        measured = measured_state is not None
+        if measured:
+            st = self._state(measured_state)
+            self.executed[self.c] = st.q
+            if self.c >= 1:
+                self.executed[self.c - 1] = st.q_prev
+        k0, k1 = self._window()
+        fixed = {k: self.executed[k] for k in range(k0, self.c + 1)}
+        win = window_problem(p, k0, k1, fixed)
+        if measured:        # the plan up to the state reached is what was executed
+            self.plan[:self.c + 1] = self.executed[:self.c + 1]
+        q0 = self._guess(win)
+        t0 = time.perf_counter()
+        message = ""
+        try:
+            sol = self._solve(win, q0)
+        except InputError:
+            raise
+        except Exception as e:  # noqa: BLE001 - a backend that breaks is a failed window, kept going
+            sol, message = None, f"the backend raised {type(e).__name__}: {e}"
+        solve_time = time.perf_counter() - t0
+        ok = sol is not None and sol.feasible
+        if ok:
+            self.plan[k0:k1 + 1] = sol.q
+            self._last = sol
+        else:
+            why = message or (f"the window's answer is not feasible ({sol.status}"
+                              f"{': ' + sol.message if sol.message else ''})")
+            message = (f"window {p.t[k0]:.3f}-{p.t[k1]:.3f} s rejected: {why}; the previous plan's tail "
+                       f"is kept")
+        last = min(self.c + self.m, p.K)
+        if last >= p.K - 1:      # a last sample alone would be the fixed end: commit it now
+            last = p.K
+        idx = np.arange(self.c + 1, last + 1)
+        self.executed[idx] = self.plan[idx]
+        self.c = last
+        step_time = time.perf_counter() - t_start
+        missed = step_time > self.commit_s
+        seg = Segment(index=len(self.segments), samples=idx, t=p.t[idx], q=self.executed[idx].copy(),
+                      window=(k0, k1), solution=sol, solve_time_s=solve_time, step_time_s=step_time,
+                      deadline_missed=missed, fallback=not ok, measured=measured, message=message,
+                      plan=self.plan.copy())
+        self.segments.append(seg)
+        return seg
+
+    def _state(self, s) -> State:
+        p = self.problem
+        if isinstance(s, dict):
+            if "q" not in s or ("q_prev" in s) == ("qdot" in s):
+                raise InputError("online: measured_state: expected q and one of q_prev or qdot")
+            s = State(np.asarray(s["q"], float), np.asarray(s["q_prev"], float)) if "q_prev" in s else \
+                State.from_velocity(s["q"], s["qdot"], p.dt)
+        if not isinstance(s, State):
+            raise InputError(f"online: measured_state: expected a State or a mapping, got {type(s).__name__}")
+        for name in ("q", "q_prev"):
+            v = np.asarray(getattr(s, name), float)
+            if v.shape != (p.n,) or not np.all(np.isfinite(v)):
+                raise InputError(f"online: measured_state: {name}: expected {p.n} finite angles (rad), "
+                                 f"got shape {v.shape}")
+        return State(np.asarray(s.q, float), np.asarray(s.q_prev, float))
+
+    def run(self, perturb=()) -> Solution:
+        """Step to the end of the motion and return the executed trajectory as a Solution of
+        the full problem (the evaluator's verdict). ``perturb``: Perturbations applied to the
+        measured state at their times."""
+        p = self.problem
+        pushes = sorted((self._check_push(x) for x in perturb), key=lambda x: x.time)
+        applied = []
+        while not self.done:
+            state = None
+            while pushes and p.t[self.c] >= pushes[0].time - 1e-9:
+                x = pushes.pop(0)
+                j = p.joints.index(x.joint)
+                q = (self.executed[self.c] if state is None else state.q).copy()
+                qp = (self.executed[max(self.c - 1, 0)] if state is None else state.q_prev).copy()
+                q[j] += math.radians(x.degrees)
+                if x.kind == "offset":
+                    qp[j] += math.radians(x.degrees)
+                lo, hi = p.limits[j]
+                q[j], qp[j] = np.clip(q[j], lo, hi), np.clip(qp[j], lo, hi)
+                state = State(q, qp)
+                applied.append({"time_s": float(p.t[self.c]), "sample": int(self.c), "joint": x.joint,
+                                "degrees": float(x.degrees), "kind": x.kind,
+                                "segment": len(self.segments)})
+            self.step(state)
+        return self.solution(applied)
+
+    def _check_push(self, x) -> Perturbation:
+        p = self.problem
+        if not isinstance(x, Perturbation):
+            raise InputError(f"online: perturb: expected Perturbation items, got {type(x).__name__}")
+        if x.joint not in p.joints:
+            raise InputError(f"online: perturb: unknown joint {x.joint!r}; joints are {', '.join(p.joints)}")
+        if x.kind not in ("offset", "velocity"):
+            raise InputError(f"online: perturb: kind must be 'offset' or 'velocity', got {x.kind!r}")
+        if not (math.isfinite(x.time) and math.isfinite(x.degrees)):
+            raise InputError("online: perturb: time and degrees must be finite numbers")
+        if not 0 < x.time < p.t[-1]:
+            raise InputError(f"online: perturb: time {x.time:g} s is not inside the motion (0, {p.t[-1]:g}) s")
+        return x
+
+    def solution(self, perturbations=()) -> Solution:
+        """The executed trajectory so far (the plan beyond it) as a Solution of the full problem:
+        ``history`` one row per segment, ``info["online"]`` the summary."""
+        p, segs = self.problem, self.segments
+        times = [s.step_time_s for s in segs]
+        misses = sum(s.deadline_missed for s in segs)
+        falls = sum(s.fallback for s in segs)
+        history = []
+        for s in segs:
+            sol = s.solution
+            history.append({"segment": s.index, "t_s": float(s.t[0]), "window": [int(s.window[0]), int(s.window[1])],
+                            "samples": [int(s.samples[0]), int(s.samples[-1])],
+                            "solve_time_s": s.solve_time_s, "step_time_s": s.step_time_s,
+                            "deadline_missed": s.deadline_missed, "fallback": s.fallback, "measured": s.measured,
+                            "status": sol.status if sol is not None else "failed",
+                            "window_feasible": bool(sol is not None and sol.feasible),
+                            "iterations": int(sol.iterations) if sol is not None else 0,
+                            "window_objective": sol.metrics["objective"] if sol is not None else None,
+                            "message": s.message})
+        q = np.where(np.arange(p.K + 1)[:, None] <= self.c, self.executed, self.plan)
+        all_ok = bool(segs) and self.done and falls == 0
+        notes = []
+        if misses:
+            notes.append(f"{misses} of {len(segs)} segments missed the {self.commit_s:g} s deadline")
+        if falls:
+            notes.append(f"{falls} of {len(segs)} windows rejected (previous plan's tail kept)")
+        if perturbations:
+            notes.append("perturbed at " + ", ".join(f"{x['time_s']:.3f} s ({x['joint']} {x['degrees']:+g} deg "
+                                                     f"{x['kind']})" for x in perturbations))
+        if not self.done:
+            notes.append(f"stopped at t = {p.t[self.c]:.3f} s; the plan is reported beyond")
+        info = {"online": {
+            "solver": self.solver, "window_s": self.window_s, "commit_s": self.commit_s,
+            "window_samples": self.W, "commit_samples": self.m, "segments": len(segs),
+            "deadline_misses": misses, "fallbacks": falls, "prepare_time_s": self.prepare_time_s,
+            "median_step_time_s": statistics.median(times) if times else None,
+            "max_step_time_s": max(times) if times else None,
+            "median_solve_time_s": statistics.median([s.solve_time_s for s in segs]) if segs else None,
+            "perturbations": list(perturbations)}}
+        return Solution(problem=p, solver=f"online-{self.solver}", q=q,
+                        status="converged" if all_ok else "failed",
+                        iterations=sum(h["iterations"] for h in history),
+                        solve_time_s=float(sum(s.solve_time_s for s in segs)),
+                        build_time_s=self.prepare_time_s, history=history, info=info,
+                        message="; ".join(notes),
+                        options={"solver": self.solver, "window": self.window_s, "commit": self.commit_s,
+                                 **{k: v for k, v in self.solver_options.items() if k != "warm_start"}})
+
+
+def parse_perturb(text: str) -> Perturbation:
+    """``T:JOINT:DEG`` (a joint offset at T s) or ``T:JOINT:DEG:velocity``."""
+    parts = str(text).split(":")
+    if len(parts) not in (3, 4):
+        raise InputError(f"--perturb {text!r}: expected T:JOINT:DEG (e.g. 0.5:hip:2)")
+    try:
+        t, deg = float(parts[0]), float(parts[2])
+    except ValueError:
+        raise InputError(f"--perturb {text!r}: T and DEG must be numbers (seconds, degrees)") from None
+    kind = parts[3] if len(parts) == 4 else "offset"
+    if kind not in ("offset", "velocity"):
+        raise InputError(f"--perturb {text!r}: the fourth field must be offset or velocity, got {kind!r}")
+    return Perturbation(time=t, joint=parts[1], degrees=deg, kind=kind)
