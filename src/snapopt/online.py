@@ -11,8 +11,9 @@ during execution. Here that is a receding horizon on the Problem's own grid:
   starts (the criteria use central and forward differences, eqs. 19 and 37);
 - each ``Planner.step`` solves one window from the state reached (the plan's own, or a
   measured one), warm-started from the previous plan, and commits the next ``commit``
-  seconds of it. Windows keep one length (near the end they stop moving and the committed
-  part of them grows), so a backend builds its derivatives once;
+  seconds of it. Windows keep one length until they reach the end of the motion, then
+  shrink (a backend builds once per length: ``Planner`` solves each length once before
+  the first step);
 - a step whose solve takes longer than the commit period is a missed deadline (counted and
   reported); a window whose answer the evaluator rejects is not used: the previous plan's
   tail is committed instead (as PlaCo's ``replan`` keeps its last trajectory) and the
@@ -31,6 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import physics
 from .errors import InputError
 from .problem import Problem
 from .solution import Solution
@@ -63,7 +65,16 @@ def window_problem(problem: Problem, k0: int, k1: int, fixed=None) -> Problem:
     w.offset = k0
     if fixed:
         ks = sorted(fixed)
-        w.fix_samples(np.array([k - k0 for k in ks]), np.array([fixed[k] for k in ks]))
+        local = np.array([k - k0 for k in ks])
+        post = np.array([fixed[k] for k in ks])
+        w.fix_samples(local, post)
+        # A fixed sample is executed (committed or measured): its swing ankle is where it
+        # is, and the path is kept where the plan can still move. Without this a measured
+        # state off the path would make every window infeasible at samples nothing can
+        # change. The stitched Solution is judged on the full problem's path.
+        ax, az = physics.ankle_position(w.kin, w.q_lower[local])
+        w.ankle_ref = w.ankle_ref.copy()
+        w.ankle_ref[local] = np.hstack([ax, az])
     return w
 
 
@@ -161,18 +172,40 @@ class Planner:
             if sol.feasible:
                 self._last = sol
                 self.plan[k0:k1 + 1] = sol.q
+            # the shorter windows at the end of the motion: one solve each builds the backend
+            # for that length (their answers are not used)
+            for length in sorted(set(self.window_lengths()) - {k1 - k0}):
+                self._solve(window_problem(p, p.K - length, p.K), None)
             self.prepare_time_s = time.perf_counter() - t0
 
     @property
     def done(self) -> bool:
         return self.c >= self.problem.K
 
-    def _window(self) -> tuple[int, int]:
-        """The window's samples (k0, k1): from the sample before the last committed one, W
-        intervals long; near the end it stays at (K - W, K)."""
+    def _window(self, c: int | None = None) -> tuple[int, int]:
+        """The window's samples (k0, k1) when sample ``c`` (default: the last committed one)
+        is the last committed: from the sample before it, W intervals long, cut at the end
+        of the motion (a shrinking horizon: the samples already committed are never in a
+        window but the two that set the state)."""
+        c = self.c if c is None else c
+        k0 = max(0, c - 1)
+        return k0, min(k0 + self.W, self.problem.K)
+
+    def _next_commit(self, c: int) -> int:
+        """The last sample committed by the step that starts with ``c`` committed."""
         K = self.problem.K
-        k0 = max(0, min(self.c - 1, K - self.W))
-        return k0, k0 + self.W
+        last = min(c + self.m, K)
+        return K if last >= K - 1 else last     # a last sample alone is the fixed end: commit it now
+
+    def window_lengths(self) -> list[int]:
+        """The window length (intervals) of every step, in order: the same each run, since
+        the commit schedule does not depend on the state."""
+        out, c = [], 0
+        while c < self.problem.K:
+            k0, k1 = self._window(c)
+            out.append(k1 - k0)
+            c = self._next_commit(c)
+        return out
 
     def _guess(self, win: Problem) -> Solution | np.ndarray:
         """The starting point: the current plan over the window (the previous window's answer
@@ -198,18 +231,16 @@ class Planner:
                          solve_time_s=0.0)
         last = self._last
         warm = getattr(last, "warm", None) if last is not None else None
-        if warm is not None and last.problem.K == win.K:
+        if warm is not None:
             from .formulation import NG_PER
-            n, m = win.n, win.K - 1
-            s = win.offset - last.problem.offset
-            lam_x = np.zeros((m, n))
-            lam_g = np.zeros((m, NG_PER))
-            old_x = warm["lam_x"].reshape(m, n)
-            old_g = warm["lam_g"].reshape(m, NG_PER)
-            if s < m:
-                lam_x[:m - s] = old_x[s:]
-                lam_g[:m - s] = old_g[s:]
-            start.warm = {"x": win.q_ref[1:-1].ravel(), "lam_x": lam_x.ravel(), "lam_g": lam_g.ravel()}
+            n, m, mo = win.n, win.K - 1, last.problem.K - 1
+            # new interior sample j (1..m) is the old window's sample j + shift
+            j = np.arange(1, m + 1) + (win.offset - last.problem.offset)
+            ok = (j >= 1) & (j <= mo)
+            lam_x, lam_g = np.zeros((m, n)), np.zeros((m, NG_PER))
+            lam_x[ok] = warm["lam_x"].reshape(mo, n)[j[ok] - 1]
+            lam_g[ok] = warm["lam_g"].reshape(mo, NG_PER)[j[ok] - 1]
+            start.warm = {"x": q0[1:-1].ravel(), "lam_x": lam_x.ravel(), "lam_g": lam_g.ravel()}
         return start
 
     def step(self, measured_state: State | dict | None = None) -> Segment:
@@ -254,9 +285,7 @@ class Planner:
                               f"{': ' + sol.message if sol.message else ''})")
             message = (f"window {p.t[k0]:.3f}-{p.t[k1]:.3f} s rejected: {why}; the previous plan's tail "
                        f"is kept")
-        last = min(self.c + self.m, p.K)
-        if last >= p.K - 1:      # a last sample alone would be the fixed end: commit it now
-            last = p.K
+        last = self._next_commit(self.c)
         idx = np.arange(self.c + 1, last + 1)
         self.executed[idx] = self.plan[idx]
         self.c = last
