@@ -73,6 +73,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--warm-start", default=None, help="nlp: reference (default) or iterative")
     s.add_argument("--ipopt-option", action="append", metavar="KEY=VALUE", help="nlp: an Ipopt option (repeatable)")
     s.add_argument("--osqp-option", action="append", metavar="KEY=VALUE", help="qp: an OSQP setting (repeatable)")
+    s.add_argument("--online", action="store_true",
+                   help="receding horizon: re-solve a window every --commit s and stitch the committed parts")
+    s.add_argument("--window", type=float, default=None, help="--online: window length [s] (default 0.6)")
+    s.add_argument("--commit", type=float, default=None, help="--online: committed per solve [s] (default 0.1)")
+    s.add_argument("--perturb", action="append", metavar="T:JOINT:DEG",
+                   help="--online: push JOINT by DEG degrees at T s (repeatable; T:JOINT:DEG:velocity for a velocity kick)")
     s.add_argument("--out", default="snapopt-out", help="output folder (default ./snapopt-out)")
     s.add_argument("--no-plots", action="store_true", help="write solution.json and trajectory.csv only")
     s.add_argument("--animate", action="store_true", help="also write animation.gif")
@@ -207,7 +213,24 @@ def print_warnings(problem) -> None:
 
 
 OUTPUTS = ("solution.json", "trajectory.csv", "zmp.png", "momentum.png", "convergence.png",
-           "stick.png", "animation.gif")
+           "stick.png", "animation.gif", "online.png")
+
+
+def online_args(args, problem):
+    """The --online flags checked: (Planner keywords, Perturbations), or None without --online."""
+    if not args.online:
+        for flag, v in (("--window", args.window), ("--commit", args.commit), ("--perturb", args.perturb)):
+            if v is not None:
+                raise InputError(f"{flag}: applies to --online only")
+        return None
+    from .online import COMMIT_S, WINDOW_S, check_perturbation, parse_perturb
+    kw = {"window": WINDOW_S if args.window is None else args.window,
+          "commit": COMMIT_S if args.commit is None else args.commit}
+    for flag, v in (("--window", kw["window"]), ("--commit", kw["commit"])):
+        if not v > 0 or v != v or v == float("inf"):
+            raise InputError(f"{flag}: must be a finite number of seconds > 0, got {v:g}")
+    pushes = [check_perturbation(problem, parse_perturb(t), "--perturb") for t in args.perturb or []]
+    return kw, pushes
 
 
 def cmd_solve(args) -> int:
@@ -216,6 +239,7 @@ def cmd_solve(args) -> int:
     import snapopt
     problem = load_problem(args.model, args.motion, args.sample_time)
     opts = solver_options(args)
+    online = online_args(args, problem)
     created = missing_dirs(args.out)
     out = prepare_out(args.out)
     remove_dead_stages(out)     # a killed run's staging folder (nothing else could remove it)
@@ -226,11 +250,18 @@ def cmd_solve(args) -> int:
         with warnings.catch_warnings():
             if not args.verbose:  # a hard problem's overflow warnings say nothing the status does not
                 warnings.simplefilter("ignore", RuntimeWarning)
-            sol = snapopt.solve(problem, solver=args.solver, **opts)
+            if online is None:
+                sol = snapopt.solve(problem, solver=args.solver, **opts)
+            else:
+                from .online import Planner
+                sol = Planner(problem, solver=args.solver, **online[0], **opts).run(online[1])
         stage = staging_dir(out)
         files = sol.save(stage)
         if not args.no_plots:
             files += snapopt.plot.report(sol, stage, animate=args.animate)
+            if online is not None:
+                from .online_plot import save_online_figure
+                files.append(save_online_figure(sol, stage))
         files = publish(files, out)
         stale = [out / n for n in OUTPUTS if n not in {f.name for f in files} and (out / n).exists()]
         for f in stale:   # an earlier run's figures must not pass for this run's

@@ -319,7 +319,7 @@ class Planner:
         the full problem (the evaluator's verdict). ``perturb``: Perturbations applied to the
         measured state at their times."""
         p = self.problem
-        pushes = sorted((self._check_push(x) for x in perturb), key=lambda x: x.time)
+        pushes = sorted((check_perturbation(p, x) for x in perturb), key=lambda x: x.time)
         applied = []
         while not self.done:
             state = None
@@ -339,20 +339,6 @@ class Planner:
                                 "segment": len(self.segments)})
             self.step(state)
         return self.solution(applied)
-
-    def _check_push(self, x) -> Perturbation:
-        p = self.problem
-        if not isinstance(x, Perturbation):
-            raise InputError(f"online: perturb: expected Perturbation items, got {type(x).__name__}")
-        if x.joint not in p.joints:
-            raise InputError(f"online: perturb: unknown joint {x.joint!r}; joints are {', '.join(p.joints)}")
-        if x.kind not in ("offset", "velocity"):
-            raise InputError(f"online: perturb: kind must be 'offset' or 'velocity', got {x.kind!r}")
-        if not (math.isfinite(x.time) and math.isfinite(x.degrees)):
-            raise InputError("online: perturb: time and degrees must be finite numbers")
-        if not 0 < x.time < p.t[-1]:
-            raise InputError(f"online: perturb: time {x.time:g} s is not inside the motion (0, {p.t[-1]:g}) s")
-        return x
 
     def solution(self, perturbations=()) -> Solution:
         """The executed trajectory so far (the plan beyond it) as a Solution of the full problem:
@@ -374,6 +360,15 @@ class Planner:
                             "window_objective": sol.metrics["objective"] if sol is not None else None,
                             "message": s.message})
         q = np.where(np.arange(p.K + 1)[:, None] <= self.c, self.executed, self.plan)
+        pushes = []
+        for x in perturbations:
+            i, j = x["segment"], p.joints.index(x["joint"])
+            before = segs[i - 1].plan if i >= 1 else p.q_ref
+            ok = [k for k in range(i, len(segs)) if segs[k].solution is not None and segs[k].solution.feasible]
+            pushes.append({**x, "plan_before_rad": before[:, j].copy(),
+                           "plan_after_rad": segs[i].plan[:, j].copy() if i < len(segs) else None,
+                           # 1: the first window solved from the pushed state is feasible
+                           "recovered_after_segments": (ok[0] - i + 1) if ok else None})
         all_ok = bool(segs) and self.done and falls == 0
         notes = []
         if misses:
@@ -392,7 +387,7 @@ class Planner:
             "median_step_time_s": statistics.median(times) if times else None,
             "max_step_time_s": max(times) if times else None,
             "median_solve_time_s": statistics.median([s.solve_time_s for s in segs]) if segs else None,
-            "perturbations": list(perturbations)}}
+            "perturbations": pushes}}
         return Solution(problem=p, solver=f"online-{self.solver}", q=q,
                         status="converged" if all_ok else "failed",
                         iterations=sum(h["iterations"] for h in history),
@@ -401,6 +396,21 @@ class Planner:
                         message="; ".join(notes),
                         options={"solver": self.solver, "window": self.window_s, "commit": self.commit_s,
                                  **{k: v for k, v in self.solver_options.items() if k != "warm_start"}})
+
+
+def check_perturbation(p: Problem, x, flag: str = "perturb") -> Perturbation:
+    """``x`` checked against ``p``: a known joint, a known kind, a time inside the motion."""
+    if not isinstance(x, Perturbation):
+        raise InputError(f"online: {flag}: expected a Perturbation, got {type(x).__name__}")
+    if x.joint not in p.joints:
+        raise InputError(f"online: {flag}: unknown joint {x.joint!r}; joints are {', '.join(p.joints)}")
+    if x.kind not in ("offset", "velocity"):
+        raise InputError(f"online: {flag}: kind must be 'offset' or 'velocity', got {x.kind!r}")
+    if not (math.isfinite(x.time) and math.isfinite(x.degrees)):
+        raise InputError(f"online: {flag}: time and degrees must be finite numbers")
+    if not 0 < x.time < p.t[-1]:
+        raise InputError(f"online: {flag}: time {x.time:g} s is not inside the motion (0, {p.t[-1]:g}) s")
+    return x
 
 
 def parse_perturb(text: str) -> Perturbation:
