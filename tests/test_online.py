@@ -295,3 +295,23 @@ def test_cli_online_bad_input(tmp_path, capsys, args, msg):
     err = capsys.readouterr().err
     assert msg in err and len(err.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def test_bench_online_row(walk_problem, walk_nlp):
+    from snapopt.bench import online_markdown, online_row
+    row = online_row(walk_problem, "nlp", offline_objective=walk_nlp.metrics["objective"])
+    assert row["feasible"] and row["segments"] == 10 and row["fallbacks"] == 0
+    assert row["max_step_s"] >= row["median_step_s"] > 0
+    assert row["objective_gap"] == pytest.approx(row["objective"] / walk_nlp.metrics["objective"] - 1)
+    assert abs(row["objective_gap"]) < 0.02
+    lines = online_markdown([row])
+    assert lines[-1].startswith("| nlp | 0.6 | 0.1 | 10 |")
+    bad = online_row(walk_problem, "toy-crash-online", offline_objective=1.0) if _register_crash() else None
+    assert bad["feasible"] is False and "RuntimeError: boom" in bad["message"]
+
+
+def _register_crash():
+    def crash(problem, **options):
+        raise RuntimeError("boom")
+    snapopt.register("toy-crash-online", crash)
+    return True

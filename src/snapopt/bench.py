@@ -84,6 +84,8 @@ def add_arguments(p) -> None:
     p.add_argument("--warm-start", default=None, help="nlp: reference (default) or iterative")
     p.add_argument("--ipopt-option", action="append", metavar="KEY=VALUE", help="nlp: an Ipopt option (repeatable)")
     p.add_argument("--osqp-option", action="append", metavar="KEY=VALUE", help="qp: an OSQP setting (repeatable)")
+    p.add_argument("--online", action="store_true",
+                   help="add the online row: each solver as a receding horizon (0.6 s window, 0.1 s commit)")
     p.add_argument("-q", "--quiet", action="store_true",
                    help="no progress bar and no closing 'wrote' line (the table is still printed)")
 
@@ -450,8 +452,61 @@ def _measure(args, cfg, opts, problem, sizes, family, instances, rejected) -> di
             "rejected_draws": rejected, "instances": instances, "summary": fam_summary,
             "runs": [r for s in solvers for r in fam[s]]},
     }
+    if getattr(args, "online", False):
+        report["online"] = [online_row(problem, s, offline_objective=_median(
+            [r["objective"] for r in head[s] if r["feasible"]]), **opts[s]) for s in solvers]
     report["goals"] = goals(report)
     return report
+
+
+def online_row(problem, solver, window=None, commit=None, offline_objective=None, **options) -> dict:
+    """``solver`` as a receding horizon over ``problem`` (snapopt.online.Planner): the median
+    and worst time per segment (the whole step; the commit period is the real-time budget),
+    missed deadlines, rejected windows, and the stitched objective against the offline one
+    (``offline_objective``; solved here when not given). Never raises for a failing solve."""
+    from .online import COMMIT_S, WINDOW_S, Planner
+    window = WINDOW_S if window is None else window
+    commit = COMMIT_S if commit is None else commit
+    row = {"solver": solver, "window_s": window, "commit_s": commit, "segments": None,
+           "median_step_s": None, "max_step_s": None, "median_solve_s": None, "deadline_misses": None,
+           "fallbacks": None, "prepare_s": None, "feasible": False, "objective": None,
+           "offline_objective": offline_objective, "objective_gap": None, "load_average": _loadavg(),
+           "message": ""}
+    try:
+        if offline_objective is None:
+            from .solvers.registry import solve
+            off = solve(problem, solver=solver, **options)
+            row["offline_objective"] = offline_objective = off.metrics["objective"] if off.feasible else None
+        sol = Planner(problem, solver=solver, window=window, commit=commit, **options).run()
+    except InputError:
+        raise
+    except Exception as e:  # noqa: BLE001 - a crash is a row
+        row["message"] = f"{type(e).__name__}: {e}".splitlines()[0]
+        return row
+    info = sol.info["online"]
+    obj = _num(sol.metrics["objective"])
+    row.update(segments=info["segments"], median_step_s=info["median_step_time_s"],
+               max_step_s=info["max_step_time_s"], median_solve_s=info["median_solve_time_s"],
+               deadline_misses=info["deadline_misses"], fallbacks=info["fallbacks"],
+               prepare_s=info["prepare_time_s"], feasible=bool(sol.feasible), objective=obj,
+               message=sol.message)
+    if obj is not None and offline_objective and offline_objective > OBJ_ZERO:
+        row["objective_gap"] = obj / offline_objective - 1.0
+    return row
+
+
+def online_markdown(rows) -> list[str]:
+    """The online table's lines."""
+    L = ["", "### Online: receding horizon (time per segment = the whole step; budget = the commit period)", "",
+         "| solver | window [s] | commit [s] | segments | median step | worst step | missed deadlines "
+         "| rejected windows | feasible | objective gap vs offline | load |",
+         "|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---|"]
+    for r in rows:
+        gap = "—" if r["objective_gap"] is None else f"{100 * r['objective_gap']:+.2f} %"
+        L.append(f"| {r['solver']} | {r['window_s']:g} | {r['commit_s']:g} | {_g(r['segments'], 'd')} "
+                 f"| {_ms(r['median_step_s'])} | {_ms(r['max_step_s'])} | {_g(r['deadline_misses'], 'd')} "
+                 f"| {_g(r['fallbacks'], 'd')} | {'yes' if r['feasible'] else 'no'} | {gap} | {r['load_average']} |")
+    return L
 
 
 def write_outputs(report, table, out: Path) -> list[Path]:
@@ -731,6 +786,8 @@ def markdown(rep) -> str:
                      f"| {', '.join(f'{k} {n}' for k, n in r['statuses'].items())} |")
         L += ["", "Success = feasible by the evaluator; the ratio is taken over instances where both this solver "
               "and the NLP are feasible (their count in brackets)."]
+    if rep.get("online"):
+        L += online_markdown(rep["online"])
     gl = rep["goals"]
     if gl and gl[0]["applies"]:
         L += ["", "### Goals the numbers are held against (paper / walk, K = 100)", ""]
