@@ -548,6 +548,10 @@ def real_messages() -> list[tuple[str, str]]:
             ("`--sample-time 2` (longer than the motion)", run(["solve", "--sample-time", "2", "--out", "/nonexistent/x"])),
             ("`--out` is an existing file: `--out pyproject.toml`", run(["solve", "--out", "pyproject.toml"])),
             ("`--out` under a file: `--out pyproject.toml/sub`", run(["solve", "--out", "pyproject.toml/sub"])),
+            ("online flag without `--online`: `--window 0.5`", run(["solve", "--window", "0.5", "--out", "/nonexistent/x"])),
+            ("`--online --commit 0.6` (not shorter than the window)", run(["solve", "--online", "--commit", "0.6", "--out", "/nonexistent/x"])),
+            ("`--online --perturb 0.5:hipp:2` (unknown joint)", run(["solve", "--online", "--perturb", "0.5:hipp:2", "--out", "/nonexistent/x"])),
+            ("`--online --perturb 0.5:hip_st` (no degrees)", run(["solve", "--online", "--perturb", "0.5:hip_st", "--out", "/nonexistent/x"])),
         ]
     finally:
         os.chdir(cwd)

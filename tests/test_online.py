@@ -286,7 +286,8 @@ def test_cli_online_perturb_draws_the_push(tmp_path):
     (["--window", "0.5"], "--window: applies to --online only"),
     (["--online", "--perturb", "0.5:hipp:2"], "unknown joint 'hipp'"),
     (["--online", "--perturb", "x:hip_st:2"], "T and DEG must be numbers"),
-    (["--online", "--commit", "-1"], "--commit: must be a finite number of seconds > 0"),
+    (["--online", "--commit", "-1"], "online: --commit: expected a number of seconds > 0, got -1.0"),
+    (["--online", "--commit", "0.6"], "--commit 0.6 s (60 samples) must be shorter than the --window 0.6 s"),
 ])
 def test_cli_online_bad_input(tmp_path, capsys, args, msg):
     from snapopt.cli import main

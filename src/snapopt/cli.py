@@ -223,12 +223,10 @@ def online_args(args, problem):
             if v is not None:
                 raise InputError(f"{flag}: applies to --online only")
         return None
-    from .online import COMMIT_S, WINDOW_S, check_perturbation, parse_perturb
+    from .online import COMMIT_S, WINDOW_S, check_perturbation, horizon_samples, parse_perturb
     kw = {"window": WINDOW_S if args.window is None else args.window,
           "commit": COMMIT_S if args.commit is None else args.commit}
-    for flag, v in (("--window", kw["window"]), ("--commit", kw["commit"])):
-        if not v > 0 or v != v or v == float("inf"):
-            raise InputError(f"{flag}: must be a finite number of seconds > 0, got {v:g}")
+    horizon_samples(problem, kw["window"], kw["commit"], ("--window", "--commit"))
     pushes = [check_perturbation(problem, parse_perturb(t), "--perturb") for t in args.perturb or []]
     return kw, pushes
 

@@ -42,6 +42,21 @@ WINDOW_S = 0.6   # s: the window (the issue's prototype: 0.6 s kept the objectiv
 COMMIT_S = 0.1   # s: committed per solve, the real-time budget of one solve
 
 
+def horizon_samples(p: Problem, window, commit, names=("window", "commit")) -> tuple[int, int]:
+    """(W, m): the window and the commit period in intervals of ``p``'s grid (rounded, the
+    window at most the whole motion). InputError naming ``names`` when either is not a number
+    of seconds > 0, or when the commit does not leave two samples of the window free."""
+    for name, v in zip(names, (window, commit)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            raise InputError(f"online: {name}: expected a number of seconds > 0, got {v!r}")
+    W = min(max(2, int(round(window / p.dt))), p.K)
+    m = max(1, int(round(commit / p.dt)))
+    if m >= W - 1 and W < p.K:
+        raise InputError(f"online: {names[1]} {commit:g} s ({m} samples) must be shorter than the "
+                         f"{names[0]} {window:g} s ({W} samples) by 2 samples or more")
+    return W, m
+
+
 def window_problem(problem: Problem, k0: int, k1: int, fixed=None) -> Problem:
     """The sub-motion of ``problem`` over its samples k0..k1 (t[k0]..t[k1]), as a Problem.
 
@@ -150,14 +165,7 @@ class Planner:
         self.solver = solver
         self.backend = get_solver(solver)
         self.solver_options = dict(solver_options)
-        for name, v in (("window", window), ("commit", commit)):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-                raise InputError(f"online: {name}: expected a number of seconds > 0, got {v!r}")
-        self.W = min(max(2, int(round(window / p.dt))), p.K)
-        self.m = max(1, int(round(commit / p.dt)))
-        if self.m >= self.W - 1 and self.W < p.K:
-            raise InputError(f"online: commit {commit:g} s ({self.m} samples) must be shorter than the window "
-                             f"{window:g} s ({self.W} samples) by 2 samples or more")
+        self.W, self.m = horizon_samples(p, window, commit)
         self.window_s, self.commit_s = self.W * p.dt, self.m * p.dt
         self.executed = p.q_ref.copy()        # rows 0..c: what was executed (committed or measured)
         self.plan = p.q_ref.copy()            # the current plan of the whole motion
