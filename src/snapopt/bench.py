@@ -468,7 +468,8 @@ def online_row(problem, solver, window=None, commit=None, offline_objective=None
     window = WINDOW_S if window is None else window
     commit = COMMIT_S if commit is None else commit
     row = {"solver": solver, "window_s": window, "commit_s": commit, "segments": None,
-           "median_step_s": None, "max_step_s": None, "median_solve_s": None, "deadline_misses": None,
+           "median_step_s": None, "max_step_s": None, "median_solve_s": None, "median_step_cpu_s": None,
+           "max_step_cpu_s": None, "deadline_misses": None,
            "fallbacks": None, "prepare_s": None, "feasible": False, "objective": None,
            "offline_objective": offline_objective, "objective_gap": None, "load_average": _loadavg(),
            "message": ""}
@@ -487,6 +488,7 @@ def online_row(problem, solver, window=None, commit=None, offline_objective=None
     obj = _num(sol.metrics["objective"])
     row.update(segments=info["segments"], median_step_s=info["median_step_time_s"],
                max_step_s=info["max_step_time_s"], median_solve_s=info["median_solve_time_s"],
+               median_step_cpu_s=info["median_step_cpu_s"], max_step_cpu_s=info["max_step_cpu_s"],
                deadline_misses=info["deadline_misses"], fallbacks=info["fallbacks"],
                prepare_s=info["prepare_time_s"], feasible=bool(sol.feasible), objective=obj,
                message=sol.message)
@@ -498,13 +500,14 @@ def online_row(problem, solver, window=None, commit=None, offline_objective=None
 def online_markdown(rows) -> list[str]:
     """The online table's lines."""
     L = ["", "### Online: receding horizon (time per segment = the whole step; budget = the commit period)", "",
-         "| solver | window [s] | commit [s] | segments | median step | worst step | missed deadlines "
-         "| rejected windows | feasible | objective gap vs offline | load |",
-         "|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---|"]
+         "| solver | window [s] | commit [s] | segments | median step | worst step | median / worst CPU "
+         "| missed deadlines | rejected windows | feasible | objective gap vs offline | load |",
+         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---|"]
     for r in rows:
         gap = "—" if r["objective_gap"] is None else f"{100 * r['objective_gap']:+.2f} %"
         L.append(f"| {r['solver']} | {r['window_s']:g} | {r['commit_s']:g} | {_g(r['segments'], 'd')} "
-                 f"| {_ms(r['median_step_s'])} | {_ms(r['max_step_s'])} | {_g(r['deadline_misses'], 'd')} "
+                 f"| {_ms(r['median_step_s'])} | {_ms(r['max_step_s'])} "
+                 f"| {_ms(r['median_step_cpu_s'])} / {_ms(r['max_step_cpu_s'])} | {_g(r['deadline_misses'], 'd')} "
                  f"| {_g(r['fallbacks'], 'd')} | {'yes' if r['feasible'] else 'no'} | {gap} | {r['load_average']} |")
     return L
 

@@ -130,7 +130,8 @@ class Segment:
     samples; ``window`` (k0, k1) the window's samples on the full grid; ``solution`` the
     window's Solution (a Problem over the window); ``solve_time_s`` the backend call's wall
     time, ``step_time_s`` the whole step's (window set-up included), compared with the
-    commit period for ``deadline_missed``; ``fallback``: the window was rejected and the
+    commit period for ``deadline_missed``; ``step_cpu_s`` the process's CPU time over the
+    step (what the step costs when the machine is shared); ``fallback``: the window was rejected and the
     previous plan's tail was committed; ``plan`` [K+1, n] the plan of the whole motion after
     the step (committed samples, the window's answer, the reference beyond).
     """
@@ -143,6 +144,7 @@ class Segment:
     solution: Solution | None
     solve_time_s: float
     step_time_s: float
+    step_cpu_s: float
     deadline_missed: bool
     fallback: bool
     measured: bool
@@ -156,16 +158,20 @@ class Planner:
 
     ``prepare`` solves the first window once at construction (the segment "computed in
     advance" of the paper's §5), so that no step pays the backend's one-off build; its
-    time is ``prepare_time_s``. ``solver_options`` go to the backend unchanged.
+    time is ``prepare_time_s``. ``warm``: start each window from the current plan (the NLP
+    also from the last window's multipliers, shifted; the iterative scheme and the QP take
+    it as ``q0``; another backend starts where it starts), else from the reference.
+    ``solver_options`` go to the backend unchanged.
     """
 
     def __init__(self, problem: Problem, solver: str = "nlp", window: float = WINDOW_S,
-                 commit: float = COMMIT_S, prepare: bool = True, **solver_options):
+                 commit: float = COMMIT_S, prepare: bool = True, warm: bool = True, **solver_options):
         self.problem = p = problem
         self.solver = solver
         self.backend = get_solver(solver)
         self.solver_options = dict(solver_options)
         self.W, self.m = horizon_samples(p, window, commit)
+        self.warm = bool(warm)
         self.window_s, self.commit_s = self.W * p.dt, self.m * p.dt
         self.executed = p.q_ref.copy()        # rows 0..c: what was executed (committed or measured)
         self.plan = p.q_ref.copy()            # the current plan of the whole motion
@@ -261,7 +267,7 @@ class Planner:
         """
         if self.done:
             raise InputError("online: step: the motion is over (every sample is committed)")
-        t_start = time.perf_counter()
+        t_start, cpu_start = time.perf_counter(), time.process_time()
         p = self.problem
         measured = measured_state is not None
         if measured:
@@ -274,7 +280,7 @@ class Planner:
         win = window_problem(p, k0, k1, fixed)
         if measured:        # the plan up to the state reached is what was executed
             self.plan[:self.c + 1] = self.executed[:self.c + 1]
-        q0 = self._guess(win)
+        q0 = self._guess(win) if self.warm else None
         t0 = time.perf_counter()
         message = ""
         try:
@@ -298,9 +304,11 @@ class Planner:
         self.executed[idx] = self.plan[idx]
         self.c = last
         step_time = time.perf_counter() - t_start
+        step_cpu = time.process_time() - cpu_start
         missed = step_time > self.commit_s
         seg = Segment(index=len(self.segments), samples=idx, t=p.t[idx], q=self.executed[idx].copy(),
                       window=(k0, k1), solution=sol, solve_time_s=solve_time, step_time_s=step_time,
+                      step_cpu_s=step_cpu,
                       deadline_missed=missed, fallback=not ok, measured=measured, message=message,
                       plan=self.plan.copy())
         self.segments.append(seg)
@@ -361,6 +369,7 @@ class Planner:
             history.append({"segment": s.index, "t_s": float(s.t[0]), "window": [int(s.window[0]), int(s.window[1])],
                             "samples": [int(s.samples[0]), int(s.samples[-1])],
                             "solve_time_s": s.solve_time_s, "step_time_s": s.step_time_s,
+                            "step_cpu_s": s.step_cpu_s,
                             "deadline_missed": s.deadline_missed, "fallback": s.fallback, "measured": s.measured,
                             "status": sol.status if sol is not None else "failed",
                             "window_feasible": bool(sol is not None and sol.feasible),
@@ -395,6 +404,8 @@ class Planner:
             "median_step_time_s": statistics.median(times) if times else None,
             "max_step_time_s": max(times) if times else None,
             "median_solve_time_s": statistics.median([s.solve_time_s for s in segs]) if segs else None,
+            "median_step_cpu_s": statistics.median([s.step_cpu_s for s in segs]) if segs else None,
+            "max_step_cpu_s": max(s.step_cpu_s for s in segs) if segs else None,
             "perturbations": pushes}}
         return Solution(problem=p, solver=f"online-{self.solver}", q=q,
                         status="converged" if all_ok else "failed",
