@@ -150,8 +150,8 @@ def joint_space_step(p: Problem, q, alpha: float, zmp_margin: float, momentum_ma
     H = objective_metric(p) if H is None else H
     qi = q[1:-1].ravel()
     nv = m * n
-    lo, hi = np.tile(p.limits[:, 0], m), np.tile(p.limits[:, 1], m)
-    frozen = np.zeros(nv, bool)
+    lo, hi = p.q_lower[1:-1].ravel(), p.q_upper[1:-1].ravel()   # per-sample bounds (fixed: lo = hi)
+    frozen = lo == hi
     target = np.zeros(nv)
     for _ in range(MAX_FREEZE + 1):
         f = np.flatnonzero(frozen)
