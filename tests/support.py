@@ -18,6 +18,20 @@ import snapopt
 from snapopt.model import load_model
 
 
+def stand_in(monkeypatch, name, solve, like="iterative"):
+    """Register, for one test, a backend ``name`` whose ``solve(problem, options, callbacks)``
+    is given, with the options of the backend ``like``."""
+    import dataclasses
+    from snapopt.solvers import registry
+    backend = dataclasses.replace(registry.get(like), name=name, solve=solve, summary=f"stand-in for {like}")
+    monkeypatch.setitem(registry._REGISTERED, name, backend)
+    return backend
+
+
+def flat_history(sol):
+    """The history rows with the backend's own figures (``extra``) beside the common keys."""
+    return [{**{k: v for k, v in r.items() if k != "extra"}, **r["extra"]} for r in sol.history]
+
 
 def run_cli(*args, timeout=300):
     return subprocess.run([sys.executable, "-m", "snapopt", *args], capture_output=True, text=True,

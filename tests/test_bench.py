@@ -1,5 +1,6 @@
-"""`snapopt bench` (issue 5): the quick run, its files, the family's counts, bad input."""
+"""`snapopt bench`: the quick run, its files, the family's counts, bad input."""
 import csv
+import dataclasses
 import json
 import math
 
@@ -10,6 +11,7 @@ import snapopt
 from snapopt import bench
 from snapopt.cli import main
 from snapopt.solvers import registry
+from support import stand_in
 
 
 # The real default list: a backend that does not import must fail these tests, not vanish
@@ -34,16 +36,14 @@ def quick(tmp_path_factory):
 
 
 def test_default_solvers_are_all_three():
-    import argparse
-    p = argparse.ArgumentParser()
-    bench.add_arguments(p)
-    assert p.parse_args([]).solvers == "iterative,nlp,qp"
+    from snapopt.cli import build_parser
+    assert build_parser().parse_args(["bench"]).solvers == "iterative,nlp,qp"
     assert SOLVERS == ["iterative", "nlp", "qp"]
 
 
 @pytest.mark.parametrize("name", bench.DEFAULT_SOLVERS)
 def test_every_default_backend_imports(name):
-    assert callable(registry.get_solver(name))   # an ImportError fails here
+    assert callable(registry.get(name).solve)   # an ImportError fails here
 
 
 def test_quick_exits_0_and_writes_everything(quick, capsys):
@@ -152,14 +152,13 @@ def test_fit_exponent():
 def test_a_crashing_solve_is_a_failed_row(tmp_path, monkeypatch, capsys):
     calls = []
 
-    def boom(problem, **options):
+    def boom(problem, options, callbacks):
         calls.append(problem.K)
         if len(calls) % 2 == 0:
             raise RuntimeError("went wrong\nsecond line")
-        return registry.get_solver("iterative")(problem, max_iter=0)
+        return registry.get("iterative").solve(problem, dataclasses.replace(options, max_iter=0), callbacks)
 
-    monkeypatch.setitem(registry._BACKENDS, "boom", "")
-    monkeypatch.setitem(registry._LOADED, "boom", boom)
+    stand_in(monkeypatch, "boom", boom)
     code = main(["bench", "--solvers", "iterative,boom", "--repeat", "2", "--sample-times", "0.02",
                  "--family", "2", "--out", str(tmp_path), "-q"])
     assert code == 0

@@ -601,8 +601,8 @@ def test_bench_says_which_sample_time_it_used(tmp_path, capsys):
     (lambda: snapopt.Problem("paper", "walk", sample_time="0.005"), "sample_time: expected a number of seconds, got '0.005'"),
     (lambda: snapopt.Problem("paper", "walk", sample_time=True), "sample_time: expected a number of seconds, got True"),
     (lambda: snapopt.solve(snapopt.Problem("paper", "walk"), zmp_margin=1.0), "zmp_margin must be less than half the foot"),
-    (lambda: snapopt.solve(snapopt.Problem("paper", "walk"), diverge_window=0), "diverge_window must be an integer >= 1"),
-    (lambda: snapopt.solve(snapopt.Problem("paper", "walk"), momentum_margin=1.5), "momentum_margin must be < 1"),
+    (lambda: snapopt.solve(snapopt.Problem("paper", "walk"), diverge_window=0), "iterative: option diverge_window: expected an integer >= 1, got 0"),
+    (lambda: snapopt.solve(snapopt.Problem("paper", "walk"), momentum_margin=1.5), "iterative: option momentum_margin: expected a finite number in [0, 1), got 1.5"),
 ])
 def test_library_misuse_is_input_error(call, words):
     with pytest.raises(InputError) as e:

@@ -63,12 +63,13 @@ def test_unknown_option_is_input_error(walk_problem):
         snapopt.solve(walk_problem, solver="iterative", alpah=0.3)
 
 
-@pytest.mark.parametrize("key, value, words", [("max_iter", 2.5, "max_iter must be an integer >= 0"),
-                                               ("max_iter", True, "max_iter must be an integer >= 0"),
-                                               ("max_iter", -1, "max_iter must be an integer >= 0"),
-                                               ("paper_exact", "yes", "paper_exact must be True or False"),
-                                               ("verbose", 1, "verbose must be True or False"),
-                                               ("momentum_step", "fast", "momentum_step must be 'smooth' or 'paper'")])
+@pytest.mark.parametrize("key, value, words", [
+    ("max_iter", 2.5, "iterative: option max_iter: expected an integer >= 0, got 2.5"),
+    ("max_iter", True, "iterative: option max_iter: expected an integer >= 0, got True"),
+    ("max_iter", -1, "iterative: option max_iter: expected an integer >= 0, got -1"),
+    ("paper_exact", "yes", "iterative: option paper_exact: expected True or False, got 'yes'"),
+    ("verbose", 1, "iterative: option verbose: expected True or False, got 1"),
+    ("momentum_step", "fast", "iterative: option momentum_step: expected one of 'smooth', 'paper', got 'fast'")])
 def test_option_types_are_checked(walk_problem, key, value, words):
     with pytest.raises(snapopt.InputError, match=words):
         snapopt.solve(walk_problem, solver="iterative", **{key: value})

@@ -1,4 +1,4 @@
-"""The Ipopt/CasADi NLP backend (issue 3): optimality, feasibility, build once, warm starts."""
+"""The Ipopt/CasADi NLP backend: optimality, feasibility, build once, warm starts."""
 import copy
 import json
 import math
@@ -18,7 +18,7 @@ from snapopt.model import load_model, model_from_dict
 from snapopt.motion import motion_from_dict
 from snapopt.problem import ANKLE_TOL, MOMENTUM_TOL, ZMP_TOL
 from snapopt.solvers import nlp
-from snapopt.solvers.cache import ShapeCache
+from snapopt.solvers.cache import BuildCache
 
 G = 9.81
 
@@ -92,26 +92,33 @@ def test_history_is_ipopt_per_iteration_record(walk_problem, walk_nlp):
     assert len(h) == sol.iterations + 1
     assert [r["iteration"] for r in h] == list(range(len(h)))
     for r in h:
-        for key in ("objective", "max_constraint_violation", "ipopt_inf_pr", "ipopt_inf_du", "ipopt_mu"):
+        assert isinstance(r["objective"], float) and math.isfinite(r["objective"])
+        for key in ("max_constraint_violation", "ipopt_inf_pr", "ipopt_inf_du", "ipopt_mu"):
+            assert isinstance(r["extra"][key], float) and math.isfinite(r["extra"][key]), key
+        for key in ("max_zmp_violation_m", "max_momentum_violation"):   # from g, by the constraint blocks
             assert isinstance(r[key], float) and math.isfinite(r[key]), key
-        assert "max_zmp_violation_m" not in r     # not computed per iterate: not reported
     # the violation is that of the NLP's constraints (Ipopt's printed inf_pr), in the
     # formulation's units: the reference's at row 0, within constr_viol_tol at the end
     F = Formulation(walk_problem)
     x0 = np.clip(F.x_of(walk_problem.q_ref), F.lbx, F.ubx)
     g0 = np.array(ca.Function("g", [F.x, F.p], [F.g])(x0, F.params(walk_problem))).ravel()
-    assert h[0]["max_constraint_violation"] == pytest.approx(max(np.max(F.lbg - g0), np.max(g0 - F.ubg)))
-    assert h[0]["max_constraint_violation"] > 0.1
-    assert h[-1]["max_constraint_violation"] <= 1e-6
+    assert h[0]["extra"]["max_constraint_violation"] == pytest.approx(max(np.max(F.lbg - g0), np.max(g0 - F.ubg)))
+    assert h[0]["extra"]["max_constraint_violation"] > 0.1
+    assert h[-1]["extra"]["max_constraint_violation"] <= 1e-6
     assert h[0]["objective"] == pytest.approx(walk_problem.objective(F.q_of(x0, walk_problem)), rel=1e-9)
     assert h[-1]["objective"] == pytest.approx(sol.metrics["objective"], rel=1e-9)
+    # the common criteria: the reference's at row 0, the evaluator's at the end
+    assert h[0]["max_zmp_violation_m"] == pytest.approx(sol.initial["metrics"]["max_zmp_violation_m"], rel=1e-6)
+    assert h[0]["max_momentum_violation"] == pytest.approx(sol.initial["metrics"]["max_momentum_violation"],
+                                                           rel=1e-6)
+    assert h[-1]["max_zmp_violation_m"] == pytest.approx(sol.metrics["max_zmp_violation_m"], abs=1e-12)
     json.dumps(sol.to_json_dict()["history"], allow_nan=False)
 
 
 def test_history_of_a_warm_start_and_of_max_iter(walk_problem, walk_nlp):
     again = snapopt.solve(walk_problem, solver="nlp", warm_start=walk_nlp)
     assert len(again.history) == again.iterations + 1
-    assert again.history[-1]["max_constraint_violation"] <= 1e-6
+    assert again.history[-1]["extra"]["max_constraint_violation"] <= 1e-6
     short = snapopt.solve(walk_problem, solver="nlp", max_iter=1)
     assert short.status == "max_iterations" and len(short.history) == 2
 
@@ -147,7 +154,7 @@ def test_shape_cache_is_least_recently_used():
     def build(p):
         built.append(p.shape_key)
         return f"built {p.shape_key}"
-    c = ShapeCache(2)
+    c = BuildCache(2)
     assert c.get(P("a"), build)[:2] == ("built a", True)
     assert c.get(P("b"), build)[1] is True
     v, fresh, secs = c.get(P("a"), build)                  # a is now the most recent
@@ -157,26 +164,27 @@ def test_shape_cache_is_least_recently_used():
     assert c.pop("a") == "built a" and c.pop("a") is None
     c.clear()
     assert len(c) == 0 and built == ["a", "b", "c"]
-    assert nlp._CACHE.size == nlp._CACHE_SIZE
+    assert (c.builds, c.hits) == (3, 1)                    # the counters are the cache's attributes
+    assert nlp.BUILDS.size == nlp.CACHE_SIZE and snapopt.solvers.registry.get("nlp").builds is nlp.BUILDS
 
 
 def test_same_shape_reuses_the_built_solver(walk_problem, walk_nlp):
     p2 = perturbed(walk_problem, deg=3.0)
     assert p2.shape_key == walk_problem.shape_key
     assert not np.allclose(p2.q_ref, walk_problem.q_ref)
-    builds, solvers = nlp.build_count(), nlp.SOLVER_COUNT
+    builds, solvers = nlp.BUILDS.builds, nlp.BUILDS.events["ipopt_instances"]
     sol = snapopt.solve(p2, solver="nlp")
-    assert nlp.build_count() == builds and nlp.SOLVER_COUNT == solvers
+    assert nlp.BUILDS.builds == builds and nlp.BUILDS.events["ipopt_instances"] == solvers
     assert sol.build_time_s == 0.0 and sol.info["built"] is False
     assert sol.status == "converged"
     assert_feasible(p2, sol)
     # another shape (K) builds once, then is cached too
     p3 = snapopt.Problem("paper", "walk", sample_time=0.02)
-    nlp._CACHE.pop(p3.shape_key, None)   # another test may have built this shape already
+    nlp.BUILDS.pop(p3.shape_key, None)   # another test may have built this shape already
     first = snapopt.solve(p3, solver="nlp")
-    assert nlp.build_count() == builds + 1 and first.build_time_s > 0
+    assert nlp.BUILDS.builds == builds + 1 and first.build_time_s > 0
     snapopt.solve(p3, solver="nlp")
-    assert nlp.build_count() == builds + 1
+    assert nlp.BUILDS.builds == builds + 1
     assert first.feasible
 
 

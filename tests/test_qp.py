@@ -1,4 +1,4 @@
-"""The sequential-QP backend (issue 4): OSQP per iteration, judged by the one evaluator."""
+"""The sequential-QP backend: OSQP per iteration, judged by the one evaluator."""
 import json
 import math
 import time
@@ -9,7 +9,7 @@ import osqp
 import pytest
 
 import snapopt
-from support import (assert_interrupted_cleanly, check_recomputation, interrupt_cli, run_cli, tiny_foot_model,
+from support import (assert_interrupted_cleanly, flat_history, check_recomputation, interrupt_cli, run_cli, tiny_foot_model,
                      write_model_toml)
 from snapopt.errors import InputError
 from snapopt.model import model_from_dict
@@ -88,7 +88,7 @@ def test_kid_walk_solves_and_matches_nlp(kid):
 
 
 def test_history_and_info_record_the_qps(walk_qp):
-    h = walk_qp.history
+    h = flat_history(walk_qp)
     assert [r["iteration"] for r in h] == list(range(len(h)))
     assert walk_qp.iterations == h[-1]["iteration"]
     for r in h:
@@ -109,7 +109,7 @@ def test_history_and_info_record_the_qps(walk_qp):
 def merit_checks(sol):
     """For every accepted step k: the merit at step k's penalty fell from x_k to x_{k+1}
     (x_{k+1}'s objective and violation are in the next record). Returns how many."""
-    h = sol.history
+    h = flat_history(sol)
     n = 0
     for r, nxt in zip(h, h[1:]):
         if not r["accepted"]:
@@ -143,15 +143,15 @@ def test_osqp_is_set_up_once_per_solve(walk, monkeypatch):
             calls[_name] += 1
             return _orig(self, *a, **k)
         monkeypatch.setattr(osqp.OSQP, name, counted)
-    before = qp.SETUP_COUNT
+    before = qp.BUILDS.events["osqp_setups"]
     sol = snapopt.solve(walk, solver="qp")
-    assert calls["setup"] == 1 and qp.SETUP_COUNT == before + 1
+    assert calls["setup"] == 1 and qp.BUILDS.events["osqp_setups"] == before + 1
     assert calls["solve"] == sol.info["qp_count"] >= 2
     assert calls["update"] == calls["solve"]     # every QP after setup only updates data
     # a second solve of the same shape rebuilds nothing in CasADi
-    builds = qp.BUILD_COUNT
+    builds = qp.BUILDS.builds
     again = snapopt.solve(walk, solver="qp")
-    assert qp.BUILD_COUNT == builds and again.build_time_s == 0.0
+    assert qp.BUILDS.builds == builds and again.build_time_s == 0.0
     assert calls["setup"] == 2
     np.testing.assert_allclose(again.q, sol.q, atol=1e-12)
 
@@ -230,7 +230,7 @@ def test_max_iter_with_an_unusable_last_qp_is_max_iterations():
     never = {"time_limit": 1e-9}          # every QP stops at OSQP's time limit: unusable
     for max_iter in (0, 2):
         sol = snapopt.solve(p, solver="qp", max_iter=max_iter, osqp_options=never)
-        assert [r["qp_status"] for r in sol.history] == ["run time limit reached"] * (max_iter + 1)
+        assert [r["qp_status"] for r in flat_history(sol)] == ["run time limit reached"] * (max_iter + 1)
         assert sol.status == "max_iterations" and sol.iterations == max_iter
         assert "unusable" in sol.message and not sol.feasible
         np.testing.assert_array_equal(sol.q, p.q_ref)
@@ -257,7 +257,7 @@ def test_warm_start_from_the_last_primal_moved_to_the_new_iterate(walk, monkeypa
     monkeypatch.setattr(osqp.OSQP, "warm_start", warm_start)
     monkeypatch.setattr(osqp.OSQP, "solve", solve)
     sol = snapopt.solve(walk, solver="qp")
-    assert sol.history[0]["accepted"] and sol.info["qp_count"] == 2
+    assert flat_history(sol)[0]["accepted"] and sol.info["qp_count"] == 2
     nx, ng = sol.info["n_variables"], sol.info["n_constraints"]
     assert len(calls) == 1                       # the first QP starts from OSQP's zero
     x, y = calls[0]

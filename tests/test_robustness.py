@@ -19,8 +19,10 @@ import pytest
 import snapopt
 from snapopt import atomic
 from snapopt.cli import main
-from snapopt.solution import Solution
-from snapopt.solvers import registry
+from snapopt.callbacks import IterationRecord, report
+from snapopt.solution import judge
+from snapopt.solvers.base import SolverResult
+from support import stand_in
 
 DATA = Path(snapopt.__file__).parent / "data"
 FIGURES = ("zmp.png", "momentum.png", "convergence.png", "stick.png")
@@ -140,14 +142,13 @@ def test_hard_problem_ends_honestly(case, tmp_path, capsys):
 
 
 def test_backend_that_returns_nan_ends_failed(tmp_path, monkeypatch, capsys):
-    def broken(problem, **options):
+    def broken(problem, options, callbacks):
         q = problem.q_ref.copy()
         q[5, 2] = np.nan
         q[7, 0] = np.inf
-        return Solution(problem=problem, solver="broken", q=q, status="converged", iterations=1,
-                        solve_time_s=0.0, history=[{"iteration": 0, "max_zmp_violation_m": math.inf,
-                                                    "max_momentum_violation": math.nan, "objective": 1.0}])
-    monkeypatch.setitem(registry._LOADED, "iterative", broken)
+        report(callbacks, IterationRecord(0, 1.0, math.inf, math.nan))
+        return SolverResult(q=q, status="converged", iterations=1, solve_time_s=0.0)
+    stand_in(monkeypatch, "iterative", broken)
     out = tmp_path / "out"
     assert main(["solve", "--out", str(out), "--no-plots"]) == 3
     capsys.readouterr()
@@ -162,7 +163,7 @@ def test_backend_that_returns_nan_ends_failed(tmp_path, monkeypatch, capsys):
 def test_converged_but_foot_would_leave_the_ground_is_failed(walk_problem):
     q = walk_problem.q_ref.copy()
     q[50, 0] += 1.0                      # a kink: a huge downward acceleration at sample 50
-    sol = Solution(problem=walk_problem, solver="fake", q=q, status="converged", iterations=1, solve_time_s=0.0)
+    sol = judge(walk_problem, SolverResult(q=q, status="converged", iterations=1, solve_time_s=0.0), solver="fake")
     assert sol.status == "failed" and not sol.feasible
     assert "F_z" in sol.message and "the stance foot would leave the ground" in sol.message
 
@@ -270,12 +271,12 @@ def test_cli_failure_while_writing_keeps_earlier_run(tmp_path, monkeypatch, caps
 
 # ---------------------------------------------------------------- Ctrl-C
 
-def _interrupting(problem, **options):
+def _interrupting(problem, options, callbacks):
     raise KeyboardInterrupt
 
 
 def test_ctrl_c_during_solve(tmp_path, monkeypatch, capsys):
-    monkeypatch.setitem(registry._LOADED, "iterative", _interrupting)
+    stand_in(monkeypatch, "iterative", _interrupting)
     out = tmp_path / "new" / "out"
     assert main(["solve", "--out", str(out)]) == 130
     stdout, err = capsys.readouterr()
@@ -287,7 +288,7 @@ def test_ctrl_c_keeps_the_earlier_files(tmp_path, monkeypatch, capsys):
     out = tmp_path / "out"
     assert main(["solve", "--out", str(out), "--no-plots"]) == 0
     before = snapshot_files(out)
-    monkeypatch.setitem(registry._LOADED, "iterative", _interrupting)
+    stand_in(monkeypatch, "iterative", _interrupting)
     assert main(["solve", "--out", str(out)]) == 130
     assert snapshot_files(out) == before and leftovers(out) == []
 
@@ -311,14 +312,14 @@ def test_ctrl_c_while_plotting(tmp_path, monkeypatch, capsys):
 
 
 CHILD = textwrap.dedent("""
-    import sys, time
+    import dataclasses, sys, time
     import snapopt
 
-    def slow(problem, **options):
+    def slow(problem, options, callbacks):
         print("SOLVING", flush=True)
         time.sleep(60)
 
-    snapopt.register("iterative", slow)
+    snapopt.register("iterative", dataclasses.replace(snapopt.solvers.registry.get("iterative"), solve=slow))
     from snapopt.cli import main
     sys.exit(main(sys.argv[1:]))
 """)

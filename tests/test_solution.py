@@ -153,7 +153,9 @@ def test_message_none_is_empty_and_warnings_survive_loading(tmp_path):
     with w.catch_warnings():
         w.simplefilter("ignore")
         p = snapopt.Problem("paper", "walk", sample_time=0.015)
-    s = snapopt.Solution(p, "iterative", p.q_ref, "max_iterations", 0, 0.0, message=None)
+    from snapopt.solution import judge
+    from snapopt.solvers.base import SolverResult
+    s = judge(p, SolverResult(p.q_ref, "max_iterations", 0, 0.0, message=None), solver="iterative")
     assert s.message == ""
     s.save(tmp_path)
     with w.catch_warnings():

@@ -17,11 +17,12 @@ __version__ = "0.1.0"
 _EXPORTS = {
     "InputError": "errors", "Model": "model", "load_model": "model", "Motion": "motion",
     "load_motion": "motion", "Problem": "problem", "Solution": "solution",
-    "load_solution": "solution", "register": "solvers.registry", "solve": "solvers.registry",
+    "load_solution": "solution", "register": "solvers.registry", "solve": "solving",
     "available_solvers": ("solvers.registry", "available"),
 }
 _SUBMODULES = ("atomic", "bench", "cli", "errors", "evaluate", "formulation", "model", "motion",
-               "physics", "plot", "problem", "solution", "solvers", "tomlio")
+               "physics", "plot", "problem", "solution", "solvers", "tomlio", "callbacks", "constraints", "solving",
+               "workflow")
 __all__ = ["InputError", "Model", "Motion", "Problem", "Solution", "available_solvers",
            "load_model", "load_motion", "load_solution", "plot", "register", "solve"]
 

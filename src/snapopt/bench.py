@@ -1,4 +1,7 @@
-"""``snapopt bench``: every chosen backend on the same Problems, in one process (issue 5).
+"""``snapopt bench``: every chosen backend on the same Problems, in one process.
+
+From Python: ``report = snapopt.bench.run(snapopt.bench.BenchConfig(...))`` returns what
+``bench.json`` holds; ``snapopt.bench.write(report, folder)`` writes the files.
 
 Three parts, run in this order and one solve at a time:
 
@@ -33,11 +36,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import missing_dirs, publish, remove_empty
+from dataclasses import dataclass, field
+
+from .atomic import publish
 from .errors import InputError
+from .solvers import registry
+from .solving import solve
 
 SCHEMA = "snapopt.bench/1"
-DEFAULT_SOLVERS = ("iterative", "nlp", "qp")
+DEFAULT_SOLVERS = tuple(registry.BUILTIN)
 DEFAULTS = dict(repeat=5, sample_times=(0.02, 0.01, 0.005, 0.0025), family=20, perturb=5.0, seed=0)
 QUICK = dict(repeat=1, sample_times=(0.02, 0.01), family=3, perturb=5.0, seed=0)
 MAX_DRAWS_PER_INSTANCE = 20   # a family draw whose Problem is invalid is drawn again, this many times at most
@@ -48,73 +55,35 @@ CSV_FIELDS = ("section", "solver", "instance", "K", "sample_time_s", "run", "war
               "build_s", "reported_solve_s", "status", "feasible", "iterations") + METRICS + ("message",)
 
 
-# ---------------------------------------------------------------- command line
+# ---------------------------------------------------------------- configuration
 
-def add_arguments(p) -> None:
-    """Declare the ``snapopt bench`` flags on the sub-parser ``p``."""
-    p.description = ("Run every chosen solver on the same problems in one process: head to head, "
-                     "scaling in K and a robustness family. Writes bench.json, bench.csv, bench.md, "
-                     "bench_scaling.png and bench_family.png.")
-    p.add_argument("--solvers", default=",".join(DEFAULT_SOLVERS),
-                   help=f"comma-separated solver names (default {','.join(DEFAULT_SOLVERS)})")
-    p.add_argument("--model", default=None,
-                   help="bundled model name or a model TOML file (default: the motion's model, else paper)")
-    p.add_argument("--motion", default=None,
-                   help="bundled motion name or a motion TOML file (default: the model's default_motion)")
-    p.add_argument("--repeat", type=_int(), default=None,
-                   help=f"timed solves after one warm-up, per solver and size (default {DEFAULTS['repeat']})")
-    p.add_argument("--sample-times", default=None, metavar="DT,DT,...",
-                   help="sample times [s] of the scaling part (default "
-                        f"{','.join(f'{v:g}' for v in DEFAULTS['sample_times'])})")
-    p.add_argument("--family", type=_int(), default=None, metavar="N",
-                   help=f"number of perturbed motions, 0 to skip (default {DEFAULTS['family']})")
-    p.add_argument("--perturb", type=_float(), default=None, metavar="DEG",
-                   help=f"uniform perturbation of every snapshot angle, ±DEG (default {DEFAULTS['perturb']:g})")
-    p.add_argument("--seed", type=_int(), default=None,
-                   help=f"seed of the family's numpy Generator (default {DEFAULTS['seed']})")
-    p.add_argument("--out", default="snapopt-bench", help="output folder (default ./snapopt-bench)")
-    p.add_argument("--quick", action="store_true",
-                   help=f"small configuration for tests and CI: repeat {QUICK['repeat']}, sample times "
-                        f"{','.join(f'{v:g}' for v in QUICK['sample_times'])}, family of {QUICK['family']} "
-                        "(flags given explicitly still win)")
-    p.add_argument("--max-iter", type=_int(), default=None, help="iteration limit, for every solver")
-    p.add_argument("--paper-exact", action="store_true", help="iterative: the paper's raw scheme")
-    p.add_argument("--momentum-step", choices=("smooth", "paper"), default=None,
-                   help="iterative: smooth (default) or paper (eqs. 34-40 as written)")
-    p.add_argument("--warm-start", default=None, help="nlp: reference (default) or iterative")
-    p.add_argument("--ipopt-option", action="append", metavar="KEY=VALUE", help="nlp: an Ipopt option (repeatable)")
-    p.add_argument("--osqp-option", action="append", metavar="KEY=VALUE", help="qp: an OSQP setting (repeatable)")
-    p.add_argument("-q", "--quiet", action="store_true",
-                   help="no progress bar and no closing 'wrote' line (the table is still printed)")
+@dataclass(frozen=True)
+class BenchConfig:
+    """What to run. ``None`` fields take ``QUICK``'s value with ``quick=True``, else ``DEFAULTS``'.
+
+    ``solvers``: backend names (default: every registered one); ``model``/``motion``: a
+    bundled name or a TOML file (default: as ``snapopt solve``); ``solver_options``: per
+    solver name, keyword options for ``snapopt.solve``; ``sample_times`` in s; ``perturb``
+    in degrees; ``progress``: a progress bar on stderr when it is a terminal.
+    """
+
+    solvers: tuple | None = None
+    model: str | None = None
+    motion: str | None = None
+    repeat: int | None = None
+    sample_times: tuple | None = None
+    family: int | None = None
+    perturb: float | None = None
+    seed: int | None = None
+    quick: bool = False
+    solver_options: dict = field(default_factory=dict)
+    progress: bool = False
+    warn: bool = True      # print the sample-time warnings of the scaling sizes on stderr
 
 
-def _int():
-    import argparse
-
-    def conv(text):
-        try:
-            return int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    return conv
-
-
-def _float():
-    import argparse
-
-    def conv(text):
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-        if not math.isfinite(v):
-            raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
-        return v
-    return conv
-
-
-def parse_solvers(text: str) -> list[str]:
-    from .solvers.registry import available, get_solver
+def parse_solvers(text) -> list[str]:
+    if isinstance(text, (list, tuple)):
+        text = ",".join(str(t) for t in text)
     names = [s.strip() for s in str(text).split(",")]
     if not names or any(not s for s in names):
         raise InputError(f"--solvers {text!r}: expected comma-separated solver names, e.g. iterative,nlp,qp")
@@ -123,9 +92,9 @@ def parse_solvers(text: str) -> list[str]:
         if s in seen:
             raise InputError(f"--solvers: {s!r} is given twice")
         seen.add(s)
-        if s not in available():
+        if s not in registry.available():
             try:
-                get_solver(s)
+                registry.get(s)
             except InputError as e:  # the registry's one line, with "did you mean"
                 raise InputError(f"--solvers: {str(e).removeprefix('solver: ')}") from None
     return names
@@ -149,11 +118,14 @@ def parse_sample_times(text) -> list[float]:
     return out
 
 
-def resolve_config(args) -> dict:
-    """The run's configuration: --quick's or the defaults, overridden by flags given explicitly."""
-    base = QUICK if args.quick else DEFAULTS
-    cfg = {k: (getattr(args, k) if getattr(args, k) is not None else v) for k, v in base.items()}
+def resolve_config(config: BenchConfig) -> dict:
+    """The run's configuration: --quick's or the defaults, overridden by what is given."""
+    base = QUICK if config.quick else DEFAULTS
+    cfg = {k: (getattr(config, k) if getattr(config, k) is not None else v) for k, v in base.items()}
     cfg["sample_times"] = parse_sample_times(cfg["sample_times"])
+    for k in ("repeat", "family", "seed"):
+        if isinstance(cfg[k], bool) or not isinstance(cfg[k], (int, np.integer)):
+            raise InputError(f"--{k}: expected an integer, got {cfg[k]!r}")
     if cfg["repeat"] < 1:
         raise InputError(f"--repeat: must be >= 1, got {cfg['repeat']}")
     if cfg["family"] < 0:
@@ -162,25 +134,13 @@ def resolve_config(args) -> dict:
         raise InputError(f"--perturb: must be >= 0 degrees, got {cfg['perturb']:g}")
     if cfg["seed"] < 0:
         raise InputError(f"--seed: must be >= 0, got {cfg['seed']}")
-    cfg["solvers"] = parse_solvers(args.solvers)
-    cfg["quick"] = bool(args.quick)
+    cfg["solvers"] = parse_solvers(config.solvers if config.solvers is not None else registry.available())
+    cfg["quick"] = bool(config.quick)
+    extra = sorted(set(config.solver_options) - set(cfg["solvers"]))
+    if extra:
+        raise InputError(f"solver_options: for {', '.join(extra)}, which is not in --solvers "
+                         f"{','.join(cfg['solvers'])}")
     return cfg
-
-
-def solver_options(args, solvers) -> dict:
-    """Per solver, the options the command line gives (empty: the solver's documented defaults)."""
-    from .cli import SOLVER_FLAGS, flag_options
-    given = flag_options(args)
-    opts = {s: {} for s in solvers}
-    for key, value in given.items():
-        owners = SOLVER_FLAGS[key][1] if key in SOLVER_FLAGS else solvers
-        hit = [s for s in solvers if s in owners]
-        if not hit:
-            raise InputError(f"{SOLVER_FLAGS[key][0]}: applies to solver {' or '.join(owners)}, which is "
-                             f"not in --solvers {','.join(solvers)}")
-        for s in hit:
-            opts[s][key] = value
-    return opts
 
 
 # ---------------------------------------------------------------- problems
@@ -246,13 +206,12 @@ class _Runner:
     """Runs solves one at a time, times them and turns each into a flat row."""
 
     def __init__(self, solvers, options, bar):
-        from .solvers.registry import get_solver
         self.options = options
         self.bar = bar
         self.funcs, self.load_errors = {}, {}
         for s in solvers:
             try:
-                self.funcs[s] = get_solver(s)
+                self.funcs[s] = registry.get(s)
             except InputError:
                 raise
             except Exception as e:  # noqa: BLE001 - a backend that cannot load is a failed row, not a crash
@@ -270,12 +229,12 @@ class _Runner:
         if solver in self.load_errors:
             row["message"] = self.load_errors[solver]
         else:
-            func, opts = self.funcs[solver], self.options[solver]
+            opts = self.options[solver]
             gc.collect()
             gc.disable()
             t0 = time.perf_counter()
             try:
-                sol = func(problem, **opts)
+                sol = solve(problem, solver=solver, **opts)
                 wall = time.perf_counter() - t0
             except InputError as e:
                 if self.strict:
@@ -343,15 +302,20 @@ def fit_exponent(points) -> dict:
 
 # ---------------------------------------------------------------- the run
 
-def run(args) -> int:
-    from .cli import load_problem, make_problem, prepare_out
+def run(config: BenchConfig) -> dict:
+    """Every solve of the benchmark ``config`` describes; returns the report (bench.json's content).
 
-    cfg = resolve_config(args)
-    solvers = cfg["solvers"]
-    opts = solver_options(args, solvers)
-    problem = load_problem(args.model, args.motion)
-    sizes = []
+    Everything is validated before the first solve (InputError); a bad solver option is an
+    InputError at the warm-ups, before anything long runs.
+    """
     from .problem import check_sample_time
+    from .workflow import load_problem, make_problem
+
+    cfg = resolve_config(config)
+    solvers = cfg["solvers"]
+    opts = {s: dict(config.solver_options.get(s, {})) for s in solvers}
+    problem = load_problem(config.model, config.motion)
+    sizes = []
     for dt in cfg["sample_times"]:
         check_sample_time(dt, problem.motion.duration, "--sample-times", f" of motion {problem.motion.name!r}")
         try:
@@ -361,35 +325,29 @@ def run(args) -> int:
         if any(q.K == p.K for q in sizes):
             raise InputError(f"--sample-times: {dt:g} s gives K = {p.K}, the same as another sample time")
         sizes.append(p)
-    if not args.quiet:
+    if config.warn:
         for w in dict.fromkeys(w for p in sizes for w in p.warnings if w not in problem.warnings):
             print(f"warning: {w}", file=sys.stderr)
     family, instances, rejected = ([], [], [])
     if cfg["family"] > 0:
         family, instances, rejected = perturbed_family(problem, cfg["family"], cfg["perturb"], cfg["seed"])
-    created = missing_dirs(args.out)
-    out = prepare_out(args.out)
-    try:
-        report = _measure(args, cfg, opts, problem, sizes, family, instances, rejected)
-        table = markdown(report)
-        files = write_outputs(report, table, out)
-    except BaseException:
-        remove_empty(created)
-        raise
-    print(table, end="")
-    if not args.quiet:
-        print(f"wrote {', '.join(f.name for f in files)} to {out}", file=sys.stderr)
-    return 0
+    return _measure(config, cfg, opts, problem, sizes, family, instances, rejected)
 
 
-def _measure(args, cfg, opts, problem, sizes, family, instances, rejected) -> dict:
+def write(report: dict, out) -> list[Path]:
+    """bench.json, bench.csv, bench.md and the figures of ``report`` into the folder ``out``
+    (which must exist), all or none of them."""
+    return write_outputs(report, markdown(report), Path(out))
+
+
+def _measure(config, cfg, opts, problem, sizes, family, instances, rejected) -> dict:
     """Run every solve (head to head, scaling, family) and gather the report dict."""
     solvers = cfg["solvers"]
     R, S = cfg["repeat"], len(solvers)
     total = S * (1 + R) + S * len(sizes) * (1 + R) + S * len(family)
     started = _dt.datetime.now(_dt.timezone.utc)
     load_start = _loadavg()
-    bar = _progress(total, args.quiet)
+    bar = _progress(total, not config.progress)
     try:
         runner = _Runner(solvers, opts, bar)
         # head to head: all warm-ups first (a bad option stops the bench before anything long runs)
@@ -430,8 +388,8 @@ def _measure(args, cfg, opts, problem, sizes, family, instances, rejected) -> di
         "finished": finished.isoformat(timespec="seconds"),
         "machine": {**machine(), "load_average_start": load_start, "load_average_end": _loadavg()},
         "versions": versions(),
-        "options": {"solvers": solvers, "model": args.model or problem.model.name,
-                    "motion": args.motion or problem.motion.name,
+        "options": {"solvers": solvers, "model": config.model or problem.model.name,
+                    "motion": config.motion or problem.motion.name,
                     "repeat": R, "sample_times_s": cfg["sample_times"], "family": cfg["family"],
                     "perturb_deg": cfg["perturb"], "seed": cfg["seed"], "quick": cfg["quick"],
                     "command_line_solver_options": opts,
@@ -481,9 +439,9 @@ def _progress(total, quiet):
 
 
 def _family_summary(fam, solvers) -> list[dict]:
-    nlp_obj = None
-    if "nlp" in fam:
-        nlp_obj = [r["objective"] if r["feasible"] else None for r in fam["nlp"]]
+    nlp_obj = None   # the reference backend's objectives (bench.json names it objective_vs_nlp_*)
+    if registry.REFERENCE in fam:
+        nlp_obj = [r["objective"] if r["feasible"] else None for r in fam[registry.REFERENCE]]
     out = []
     for s in solvers:
         rows = fam[s]
@@ -576,15 +534,30 @@ def ipopt_version(casadi_version) -> str | None:
     return f"bundled with casadi {casadi_version}"
 
 
-# ---------------------------------------------------------------- goals of issue 5
+# ---------------------------------------------------------------- goals
+
+def _goal_backends(rep) -> list:
+    """(name, goals) of every backend that declares goals: the run's, then the other known ones."""
+    out = []
+    for name in dict.fromkeys([*rep["options"]["solvers"], *registry.available()]):
+        try:
+            g = registry.get(name).goals
+        except Exception:  # noqa: BLE001 - a backend that cannot load has no goals to check
+            continue
+        if g:
+            out.append((name, g))
+    return out
+
 
 def goals(rep) -> list[dict]:
-    """The issue's targets, checked against this run's figures (stated for paper / walk at K = 100)."""
+    """The targets the backends declare (``Backend.goals``), checked against this run's figures
+    (stated for paper / walk at K = 100)."""
     pr = rep["problem"]
     applies = pr["model"] == "paper" and pr["motion"] == "walk" and pr["K"] == 100
     head = {r["solver"]: r for r in rep["head_to_head"]["summary"]}
     fits = rep["scaling"]["fits"]
     fam = {r["solver"]: r for r in (rep["family"] or {}).get("summary", [])} if rep["family"] else {}
+    declared = _goal_backends(rep)
     out = []
 
     def add(text, measured, met):
@@ -601,28 +574,40 @@ def goals(rep) -> list[dict]:
         add(f"{s} {label} <= {limit_s * 1000:g} ms", f"{_ms(v)} ms"
             + ("" if r["feasible"] else f" but not feasible ({r['status']})"), ok)
 
-    speed("iterative", "solve_median_s", 0.020, "solve")
-    speed("nlp", "solve_median_s", 0.060, "solve")
-    speed("nlp", "build_s", 0.5, "build")
-    speed("qp", "solve_median_s", 0.040, "solve")
-    it, nl = head.get("iterative"), head.get("nlp")
-    if it and nl and it["solve_median_s"] and nl["solve_median_s"]:
-        ratio = nl["solve_median_s"] / it["solve_median_s"]
-        add("iterative >= 3x faster than the nlp solve", f"{ratio:.2f}x", ratio >= 3)
-    else:
-        add("iterative >= 3x faster than the nlp solve", "not measured", None)
-    for s in ("iterative", "qp"):
+    for s, g in declared:
+        if "solve_s" in g:
+            speed(s, "solve_median_s", g["solve_s"], "solve")
+        if "build_s" in g:
+            speed(s, "build_s", g["build_s"], "build")
+    for s, g in declared:
+        if "faster_than" not in g:
+            continue
+        other, factor = g["faster_than"]
+        text = f"{s} >= {factor:g}x faster than the {other} solve"
+        a, b = head.get(s), head.get(other)
+        if a and b and a["solve_median_s"] and b["solve_median_s"]:
+            ratio = b["solve_median_s"] / a["solve_median_s"]
+            add(text, f"{ratio:.2f}x", ratio >= factor)
+        else:
+            add(text, "not measured", None)
+    for s, g in declared:
+        if "scaling_p" not in g:
+            continue
+        limit = g["scaling_p"]
         f = fits.get(s)
         if f is None or f["p"] is None:
-            add(f"{s} solve time grows no faster than K^1.2", "not measured", None)
+            add(f"{s} solve time grows no faster than K^{limit:g}", "not measured", None)
         else:
             bad = [r["K"] for r in rep["scaling"]["summary"]
                    if r["solver"] == s and r["feasible_runs"] != r["runs"]]
             note = f" but not feasible at K = {', '.join(map(str, bad))}" if bad else ""
-            add(f"{s} solve time grows no faster than K^1.2", f"p = {f['p']:.2f} over K = "
-                f"{', '.join(map(str, f['sizes']))}{note}", f["p"] <= 1.2 and not bad)
+            add(f"{s} solve time grows no faster than K^{limit:g}", f"p = {f['p']:.2f} over K = "
+                f"{', '.join(map(str, f['sizes']))}{note}", f["p"] <= limit and not bad)
     pert = rep["family"]["perturb_deg"] if rep["family"] else None
-    for s, target in (("nlp", 1.0), ("qp", 1.0), ("iterative", 0.9)):
+    for s, g in declared:
+        if "family_success" not in g:
+            continue
+        target = g["family_success"]
         text = f"{s} family success at ±5 deg >= {target:.0%}"
         r = fam.get(s)
         if r is None or pert != 5:

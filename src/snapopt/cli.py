@@ -7,25 +7,16 @@ written); 2 bad input or usage (one line naming the file and field; nothing writ
 from __future__ import annotations
 
 import argparse
+import math
 import sys
-import tempfile
 import warnings
 from pathlib import Path
 
-from .atomic import missing_dirs, publish, remove_dead_stages, remove_empty, remove_stage, staging_dir
 from .errors import InputError, one_line
+from .workflow import (check_sample_time, flag_options, load_problem, make_problem, missing_dirs, prepare_out,
+                       print_warnings, remove_empty, resolve_ref, solver_flags, write_solution)
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_INFEASIBLE, EXIT_INTERRUPT = 0, 1, 2, 3, 130
-
-# CLI flag -> (option keyword, solvers that take it)
-SOLVER_FLAGS = {
-    "paper_exact": ("--paper-exact", ("iterative",)),
-    "momentum_step": ("--momentum-step", ("iterative",)),
-    "warm_start": ("--warm-start", ("nlp",)),
-    "ipopt_options": ("--ipopt-option", ("nlp",)),
-    "osqp_options": ("--osqp-option", ("qp",)),
-}
-
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2
@@ -54,32 +45,73 @@ def _kv(pairs, flag) -> dict:
     return out
 
 
+def _solver_names() -> list[str]:
+    from .solvers.registry import usable
+    return usable()
+
+
+def _solver_help(names) -> str:
+    from .solvers.registry import summary
+    return "; ".join(f"{n}{' (default)' if n == 'iterative' else ''}: {summary(n)}" for n in names)
+
+
+def add_solver_flags(p, flags) -> None:
+    """One argument per option flag the backends declare (their options' metadata)."""
+    for f in flags:
+        md = f.field.metadata
+        owners = " or ".join(f.owners)
+        help_text = f"{owners}: {md['help']}"
+        if f.kind is bool:
+            p.add_argument(f.flag, dest=_dest(f.flag), action="store_true", default=None, help=help_text)
+        elif f.kind is dict:
+            p.add_argument(f.flag, dest=_dest(f.flag), action="append", metavar=md.get("metavar") or "KEY=VALUE",
+                           help=help_text + " (repeatable)")
+        elif md.get("choices") and f.kind is str:
+            p.add_argument(f.flag, dest=_dest(f.flag), choices=md["choices"], default=None, help=help_text)
+        else:
+            conv = {int: int, float: float}.get(f.kind, str)
+            choices = md.get("choices")
+            p.add_argument(f.flag, dest=_dest(f.flag), type=conv, default=None,
+                           metavar=md.get("metavar") or f.name.upper(), help=help_text + (f" ({' or '.join(choices)})" if choices else ""))
+
+
+def _dest(flag: str) -> str:
+    return "solver_flag_" + flag.lstrip("-").replace("-", "_")
+
+
+def given_solver_flags(args, flags) -> dict:
+    """flag -> value from the parsed command line (None where not given); KEY=VALUE lists as dicts."""
+    given = {"--max-iter": args.max_iter}
+    for f in flags:
+        v = getattr(args, _dest(f.flag), None)
+        if f.kind is dict and v is not None:
+            v = _kv(v, f.flag) or None
+        given[f.flag] = v
+    return given
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(prog="snapopt", description="Balanced humanoid trajectories from posture snapshots.")
     sub = ap.add_subparsers(dest="command", parser_class=_Parser)
+    names = _solver_names()
+    flags = solver_flags(names)
 
     s = sub.add_parser("solve", help="solve a model + motion and write the solution and figures")
-    s.add_argument("--solver", default="iterative", help="iterative (default), nlp or qp")
+    s.add_argument("--solver", default="iterative", help=_solver_help(names))
     s.add_argument("--model", default=None,
                    help="bundled model name or a model TOML file (default: the motion's model, else paper)")
     s.add_argument("--motion", default=None,
                    help="bundled motion name or a motion TOML file (default: the model's default_motion)")
     s.add_argument("--sample-time", type=float, default=None, help="override the motion's sample_time [s]")
     s.add_argument("--max-iter", type=int, default=None, help="iteration limit of the solver")
-    s.add_argument("--paper-exact", action="store_true",
-                   help="iterative: the paper's raw theta += J^+ dx (no swing-ankle task, no limits, no step cap)")
-    s.add_argument("--momentum-step", choices=("smooth", "paper"), default=None,
-                   help="iterative: smooth (default) or paper, the momentum step of eqs. 34-40 as written")
-    s.add_argument("--warm-start", default=None, help="nlp: reference (default) or iterative")
-    s.add_argument("--ipopt-option", action="append", metavar="KEY=VALUE", help="nlp: an Ipopt option (repeatable)")
-    s.add_argument("--osqp-option", action="append", metavar="KEY=VALUE", help="qp: an OSQP setting (repeatable)")
+    add_solver_flags(s, flags)
     s.add_argument("--out", default="snapopt-out", help="output folder (default ./snapopt-out)")
     s.add_argument("--no-plots", action="store_true", help="write solution.json and trajectory.csv only")
     s.add_argument("--animate", action="store_true", help="also write animation.gif")
     s.add_argument("--show", action="store_true", help="open the figures in a window")
     _verbosity(s)
 
-    sub.add_parser("list", help="list the bundled models and motions")
+    sub.add_parser("list", help="list the bundled models and motions, and the solvers")
 
     c = sub.add_parser("check", help="validate a model or motion file and say what it holds")
     c.add_argument("file")
@@ -91,9 +123,87 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--animate", action="store_true")
     pl.add_argument("--show", action="store_true")
 
-    from . import bench
-    bench.add_arguments(sub.add_parser("bench", help="compare solvers side by side"))
+    _bench_arguments(sub.add_parser("bench", help="compare solvers side by side"), names, flags)
     return ap
+
+
+def _bench_arguments(p, names, flags) -> None:
+    """The ``snapopt bench`` flags on the sub-parser ``p``."""
+    from .bench import DEFAULTS, QUICK
+    p.description = ("Run every chosen solver on the same problems in one process: head to head, "
+                     "scaling in K and a robustness family. Writes bench.json, bench.csv, bench.md, "
+                     "bench_scaling.png and bench_family.png.")
+    p.add_argument("--solvers", default=",".join(names),
+                   help=f"comma-separated solver names (default {','.join(names)})")
+    p.add_argument("--model", default=None,
+                   help="bundled model name or a model TOML file (default: the motion's model, else paper)")
+    p.add_argument("--motion", default=None,
+                   help="bundled motion name or a motion TOML file (default: the model's default_motion)")
+    p.add_argument("--repeat", type=_int, default=None,
+                   help=f"timed solves after one warm-up, per solver and size (default {DEFAULTS['repeat']})")
+    p.add_argument("--sample-times", default=None, metavar="DT,DT,...",
+                   help="sample times [s] of the scaling part (default "
+                        f"{','.join(f'{v:g}' for v in DEFAULTS['sample_times'])})")
+    p.add_argument("--family", type=_int, default=None, metavar="N",
+                   help=f"number of perturbed motions, 0 to skip (default {DEFAULTS['family']})")
+    p.add_argument("--perturb", type=_float, default=None, metavar="DEG",
+                   help=f"uniform perturbation of every snapshot angle, ±DEG (default {DEFAULTS['perturb']:g})")
+    p.add_argument("--seed", type=_int, default=None,
+                   help=f"seed of the family's numpy Generator (default {DEFAULTS['seed']})")
+    p.add_argument("--out", default="snapopt-bench", help="output folder (default ./snapopt-bench)")
+    p.add_argument("--quick", action="store_true",
+                   help=f"small configuration for tests and CI: repeat {QUICK['repeat']}, sample times "
+                        f"{','.join(f'{v:g}' for v in QUICK['sample_times'])}, family of {QUICK['family']} "
+                        "(flags given explicitly still win)")
+    p.add_argument("--max-iter", type=_int, default=None, help="iteration limit, for every solver")
+    add_solver_flags(p, flags)
+    p.add_argument("-q", "--quiet", action="store_true",
+                   help="no progress bar and no closing 'wrote' line (the table is still printed)")
+
+
+def _int(text):
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+
+
+def _float(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+    return v
+
+
+def cmd_bench(args) -> int:
+    """Parse the bench flags into a BenchConfig, run it, write the files, print the table."""
+    from . import bench
+    from .bench import BenchConfig, parse_sample_times, parse_solvers
+    solvers = parse_solvers(args.solvers)
+    flags = solver_flags(list(dict.fromkeys(solvers + _solver_names())))
+    config = BenchConfig(
+        solvers=tuple(solvers), model=args.model, motion=args.motion, repeat=args.repeat,
+        sample_times=None if args.sample_times is None else tuple(parse_sample_times(args.sample_times)),
+        family=args.family, perturb=args.perturb, seed=args.seed, quick=args.quick,
+        solver_options={s: o for s, o in flag_options(given_solver_flags(args, flags), solvers, flags,
+                                                      context="--solvers").items() if o},
+        progress=not args.quiet, warn=not args.quiet)
+    bench.resolve_config(config)              # every value checked before --out is made
+    created = missing_dirs(args.out)
+    out = prepare_out(args.out)
+    try:
+        report = bench.run(config)
+        files = bench.write(report, out)
+    except BaseException:
+        remove_empty(created)
+        raise
+    print(bench.markdown(report), end="")
+    if not args.quiet:
+        print(f"wrote {', '.join(f.name for f in files)} to {out}", file=sys.stderr)
+    return EXIT_OK
 
 
 def _verbosity(p):
@@ -102,112 +212,15 @@ def _verbosity(p):
     g.add_argument("-v", "--verbose", action="store_true", help="print the solver's own output")
 
 
-def prepare_out(path) -> Path:
-    """Create the output folder and prove it is writable (InputError otherwise)."""
-    out = Path(path)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"--out {out}: exists and is a file, not a folder")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=out):
-            pass
-    except OSError as e:
-        raise InputError(f"--out {out}: cannot write there: {e.strerror or e}") from None
-    return out
-
-
-def flag_options(args) -> dict:
-    """The solver options the command line gives (keyword -> value), ``--max-iter`` checked."""
-    given = {"paper_exact": args.paper_exact or None, "momentum_step": getattr(args, "momentum_step", None),
-             "warm_start": args.warm_start,
-             "ipopt_options": _kv(args.ipopt_option, "--ipopt-option") or None,
-             "osqp_options": _kv(args.osqp_option, "--osqp-option") or None}
-    out = {k: v for k, v in given.items() if v is not None}
-    if args.max_iter is not None:
-        if args.max_iter < 0:
-            raise InputError(f"--max-iter: must be >= 0, got {args.max_iter}")
-        out["max_iter"] = args.max_iter
-    return out
-
-
 def solver_options(args) -> dict:
     """The keyword options for ``snapopt.solve`` from the command line, checked against the solver."""
-    from .solvers.registry import get_solver
-    get_solver(args.solver)
-    opts = flag_options(args)
-    for key in opts:
-        if key in SOLVER_FLAGS and args.solver not in SOLVER_FLAGS[key][1]:
-            flag, solvers = SOLVER_FLAGS[key]
-            raise InputError(f"{flag}: applies to --solver {' or '.join(solvers)}, not {args.solver!r}")
+    from .solvers.registry import get
+    get(args.solver)
+    flags = solver_flags([args.solver] + [n for n in _solver_names() if n != args.solver])
+    opts = flag_options(given_solver_flags(args, flags), [args.solver], flags)[args.solver]
     if args.verbose:
         opts["verbose"] = True
     return opts
-
-
-def _resolve_ref(value, kind: str, owner: str, field: str) -> Path:
-    """A model or motion named inside another file (``model``, ``default_motion``).
-
-    A relative path is looked up beside ``owner`` first; a bad name is reported as that
-    file's field.
-    """
-    from .tomlio import resolve
-    text = str(value)
-    if owner and not owner.startswith("<") and not Path(text).is_absolute():
-        beside = Path(owner).parent / text
-        if beside.is_file():
-            return beside
-    try:
-        return resolve(text, kind)
-    except InputError as e:
-        raise InputError(f"{owner}: {field}: {e}") from None
-
-
-def check_sample_time(sample_time, motion) -> None:
-    """The --sample-time override against the motion it applies to."""
-    if sample_time is not None:
-        from .problem import check_sample_time as check
-        check(sample_time, motion.duration, "--sample-time", f" of motion {motion.name!r}")
-
-
-def load_problem(model_arg, motion_arg, sample_time=None):
-    """The Problem for ``--model`` and ``--motion``.
-
-    Without ``--model`` the motion's own ``model`` field is used (else ``paper``); without
-    ``--motion`` the model's ``default_motion`` (else ``walk``).
-    """
-    from .model import load_model
-    from .motion import load_motion
-    motion = load_motion(motion_arg) if motion_arg is not None else None
-    if model_arg is not None:
-        model = load_model(model_arg)
-    elif motion is not None and motion.model:
-        model = load_model(_resolve_ref(motion.model, "models", motion.source, "model"))
-    else:
-        model = load_model("paper")
-    if motion is None:
-        name = model.default_motion or "walk"
-        motion = load_motion(_resolve_ref(name, "motions", model.source, "default_motion")
-                             if model.default_motion else name)
-    check_sample_time(sample_time, motion)
-    return make_problem(model, motion, sample_time=sample_time)
-
-
-def make_problem(model, motion, sample_time=None):
-    """``Problem(model, motion)`` with its warnings kept in ``problem.warnings`` only (the
-    command prints each as one ``warning:`` line, after all input is validated)."""
-    from .problem import Problem
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)
-        return Problem(model, motion, sample_time=sample_time)
-
-
-def print_warnings(problem) -> None:
-    for w in getattr(problem, "warnings", []):
-        print(f"warning: {w}", file=sys.stderr)
-
-
-OUTPUTS = ("solution.json", "trajectory.csv", "zmp.png", "momentum.png", "convergence.png",
-           "stick.png", "animation.gif")
 
 
 def cmd_solve(args) -> int:
@@ -218,29 +231,17 @@ def cmd_solve(args) -> int:
     opts = solver_options(args)
     created = missing_dirs(args.out)
     out = prepare_out(args.out)
-    remove_dead_stages(out)     # a killed run's staging folder (nothing else could remove it)
     if not args.quiet:
         print_warnings(problem)
-    stage = None
     try:
         with warnings.catch_warnings():
             if not args.verbose:  # a hard problem's overflow warnings say nothing the status does not
                 warnings.simplefilter("ignore", RuntimeWarning)
             sol = snapopt.solve(problem, solver=args.solver, **opts)
-        stage = staging_dir(out)
-        files = sol.save(stage)
-        if not args.no_plots:
-            files += snapopt.plot.report(sol, stage, animate=args.animate)
-        files = publish(files, out)
-        stale = [out / n for n in OUTPUTS if n not in {f.name for f in files} and (out / n).exists()]
-        for f in stale:   # an earlier run's figures must not pass for this run's
-            f.unlink()
+        files, stale = write_solution(sol, out, plots=not args.no_plots, animate=args.animate)
     except BaseException:
-        if stage is not None:
-            remove_stage(stage)
         remove_empty(created)
         raise
-    remove_stage(stage)
     if not args.quiet:
         print(sol.summary())
         if sol.message:
@@ -267,8 +268,9 @@ def cmd_list(args) -> int:
         print(f"  {name:10s} {len(m.snapshots)} snapshots over {m.duration:g} s, dt {m.sample_time:g} s, "
               f"V {m.V:g} m/s, band {m.band:g} ({m.band_kind}); for model {m.model or '-'}")
     print("solvers:")
-    from .solvers.registry import available
-    print("  " + ", ".join(available()))
+    from .solvers.registry import summary
+    for name in _solver_names():
+        print(f"  {name:10s} {summary(name)}")
     return EXIT_OK
 
 
@@ -308,7 +310,7 @@ def cmd_check(args) -> int:
             m = model_from_dict(data, source=str(path))
             extra = ""
             if m.default_motion:        # what `snapopt solve --model FILE` would run
-                ref = _resolve_ref(m.default_motion, "motions", str(path), "default_motion")
+                ref = resolve_ref(m.default_motion, "motions", str(path), "default_motion")
                 mo = load_motion(ref)
                 mo.check_against(m)
                 extra = f", default motion {mo.name!r} (checked)"
@@ -322,7 +324,7 @@ def cmd_check(args) -> int:
                 model = load_model(args.model)
             elif isinstance(data.get("model"), str) and data["model"].strip():
                 try:
-                    model = load_model(_resolve_ref(data["model"], "models", str(path), "model"))
+                    model = load_model(resolve_ref(data["model"], "models", str(path), "model"))
                 except InputError as e:
                     pr.extend(e)
             try:
@@ -357,16 +359,27 @@ def cmd_plot(args) -> int:
     return EXIT_OK
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"warning: {message}", file=sys.stderr if file is None else file)
+
+
 def main(argv=None) -> int:
+    shown = warnings.showwarning
+    warnings.showwarning = _one_line_warning   # a library warning (e.g. a broken plugin) is one line
+    try:
+        return _main(argv)
+    finally:
+        warnings.showwarning = shown
+
+
+def _main(argv=None) -> int:
     try:
         args = build_parser().parse_args(argv)
         if args.command is None:
             build_parser().print_help()
             return EXIT_INPUT
-        if args.command == "bench":
-            from . import bench
-            return bench.run(args)
-        return {"solve": cmd_solve, "list": cmd_list, "check": cmd_check, "plot": cmd_plot}[args.command](args)
+        return {"solve": cmd_solve, "list": cmd_list, "check": cmd_check, "plot": cmd_plot,
+                "bench": cmd_bench}[args.command](args)
     except InputError as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_INPUT

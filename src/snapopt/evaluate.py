@@ -5,31 +5,32 @@ import math
 
 import numpy as np
 
+from . import constraints as cons
 from . import physics
+from .constraints import largest
 from .problem import Problem
-
-LIMIT_TOL = 1e-9  # rad
 
 
 def criteria(p: Problem, x, z) -> dict:
     """ZMP, F_z, -M_y, h_C,y and the two violations on the interior samples, from positions [K+1, N].
 
-    ZMP violation in m (where F_z <= 0: ``unloaded_violation``); momentum violation in the
-    band's units (|h_n| - band, h_n = h_C,y / scale).
+    The violations are the ZmpBound and MomentumBand blocks' (constraints.py): ZMP in m
+    (where F_z <= 0 the moment-form violation, at least 1 mm), momentum in the band's units
+    (|h_n| - band, h_n = h_C,y / scale).
     """
     zmp, Fz, mMy = physics.zmp_trajectory(x, z, p.w, p.dt)
     h = physics.momentum_trajectory(x, z, p.w, p.dt)
-    zv = np.maximum(np.maximum(p.zmp_lower[1:-1] - zmp, zmp - p.zmp_upper[1:-1]), 0.0)
-    zv = np.where(Fz > 0, zv, unloaded_violation(p, Fz, mMy))
-    hv = np.maximum(np.abs(h / p.scale) - p.band_n, 0.0)
-    return {"zmp": zmp, "Fz": Fz, "minus_My": mMy, "h": h, "zmp_violation": zv, "momentum_violation": hv}
+    c = cons.parameters(p, Fz, mMy, h)
+    return {"zmp": zmp, "Fz": Fz, "minus_My": mMy, "h": h, "zmp_violation": cons.ZMP.measure(p, c),
+            "momentum_violation": cons.MOMENTUM.measure(p, c)}
 
 
 def evaluate(problem: Problem, q: np.ndarray) -> dict:
     """Recompute positions, ZMP, h_n and every metric of trajectory ``q`` [K+1, n].
 
     ZMP and h are NaN at samples 0 and K, where they are not defined (JSON null).
-    ``feasible`` is True only when every criterion holds within tolerance and all is finite.
+    ``feasible`` is True only when all is finite and every constraint block holds within its
+    tolerance (``constraints.verdict``); ``violations`` holds each block's largest violation.
     """
     p = problem
     q = np.asarray(q, dtype=float)
@@ -43,46 +44,36 @@ def evaluate(problem: Problem, q: np.ndarray) -> dict:
     xc, zc = physics.center_of_mass(x, z, p.w)
     inner = slice(1, K)
     zmp_v, mom_v = c["zmp_violation"], c["momentum_violation"]
-    ankle_err = np.linalg.norm(ankle - p.ankle_ref, axis=1)
-    lim_v = np.maximum.reduce([p.limits[:, 0] - q, q - p.limits[:, 1], np.zeros_like(q)])
+    # the swing path on every sample (the end postures included), the contact on the interior ones
+    ankle_err = cons.SWING.measure(p, cons.parameters(p, None, None, None, ax[:, 0], az[:, 0], interior=False))
+    contact_v = cons.CONTACT.measure(p, cons.parameters(p, c["Fz"], c["minus_My"], c["h"]))
+    lim_v = cons.LIMITS.violation_of(p, q)
     acc = (q[2:] - 2 * q[1:-1] + q[:-2]) / p.dt**2
     finite = bool(np.all(np.isfinite(q)) and np.all(np.isfinite(zmp[inner])) and np.all(np.isfinite(fz[inner]))
                   and np.all(np.isfinite(h[inner])) and np.all(fz[inner] > 0))
+    violations = {"zmp": largest(zmp_v), "momentum": largest(mom_v), "swing_ankle": largest(ankle_err),
+                  "contact": largest(contact_v), "limits": largest(lim_v)}
     metrics = {
-        "max_zmp_violation_m": _max(zmp_v),
-        "max_momentum_violation": _max(mom_v),
+        "max_zmp_violation_m": violations["zmp"],
+        "max_momentum_violation": violations["momentum"],
         "rms_deviation_deg": math.degrees(float(np.sqrt(np.mean((q - p.q_ref) ** 2)))),
-        "max_swing_ankle_error_m": _max(ankle_err),
-        "max_limit_violation_deg": math.degrees(_max(lim_v)),
+        "max_swing_ankle_error_m": violations["swing_ankle"],
+        "max_limit_violation_deg": math.degrees(violations["limits"]),
         "objective": p.objective(q) if np.all(np.isfinite(q)) else math.inf,
         "rms_joint_acceleration_rad_s2": float(np.sqrt(np.mean(acc**2))),
-        "max_abs_momentum": _max(np.abs(hn[inner])),
+        "max_abs_momentum": largest(np.abs(hn[inner])),
         "min_normal_force_N": float(np.min(fz[inner])) if np.all(np.isfinite(fz[inner])) else -math.inf,
     }
-    feasible = (finite and metrics["max_zmp_violation_m"] <= p.zmp_tol
-                and metrics["max_momentum_violation"] <= p.momentum_tol
-                and metrics["max_swing_ankle_error_m"] <= p.ankle_tol + 1e-9
-                and metrics["max_limit_violation_deg"] <= math.degrees(LIMIT_TOL))
+    feasible = finite and cons.verdict(p, violations)
     return {"q": q, "x": x, "z": z, "ankle": ankle, "zmp": zmp, "fz": fz, "h": h, "hn": hn,
             "cm": np.hstack([xc, zc]), "zmp_violation": zmp_v, "momentum_violation": mom_v,
-            "metrics": metrics, "finite": finite, "feasible": bool(feasible)}
+            "violations": violations, "metrics": metrics, "finite": finite, "feasible": bool(feasible)}
 
 
-def unloaded_violation(p: Problem, Fz, minus_My):
-    """ZMP violation [m] where F_z <= 0 (the foot is pulled, the ZMP ratio means nothing).
-
-    The moment-form violation of eqs. (4)-(6), max(lo F_z + M_y, -M_y - hi F_z), divided by
-    the static weight M g: positive whenever F_z < 0, since then hi F_z < lo F_z.
-    """
-    lo, hi = p.zmp_lower[1:-1], p.zmp_upper[1:-1]
-    v = np.maximum(lo * Fz - minus_My, minus_My - hi * Fz) / (p.w.sum() * physics.G)
-    return np.maximum(v, 1e-3)
-
-
-def _max(a) -> float:
-    a = np.asarray(a, dtype=float)
-    if a.size == 0:
-        return 0.0
-    if not np.all(np.isfinite(a)):
-        return math.inf
-    return float(np.max(a))
+def reference_evaluation(problem: Problem) -> dict:
+    """``evaluate(problem, problem.q_ref)``, computed once per Problem and kept on it."""
+    cached = problem.__dict__.get("_reference_evaluation")
+    if cached is None:
+        cached = evaluate(problem, problem.q_ref)
+        problem.__dict__["_reference_evaluation"] = cached
+    return cached

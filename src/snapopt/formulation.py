@@ -1,40 +1,32 @@
-"""The Problem as a nonlinear program, built once per problem shape (issue 3's program).
+"""The Problem as a nonlinear program, built once per problem shape.
 
 Variables: theta^k at the interior samples k = 1..K-1, stacked sample by sample
 (x = [theta^1; ...; theta^{K-1}], n per sample).  Parameters p: the reference trajectory
 (which also fixes the end postures), the per-sample ZMP bounds, the band, the swing-ankle
-path and dt.  Constraints g, all from physics.casadi_functions (the shared definitions):
-
-- ZMP, moment form (eqs. 4-6, no division), scaled by M g to metres:
-  (-M_y - lo F_z)/(M g) >= 0 and (hi F_z - (-M_y))/(M g) >= 0;
-- momentum band: h_C,y / b in [-1, 1];
-- swing ankle: (ankle - ankle_ref) in mm, in [-0.5, 0.5] per axis (a box, so that the
-  Euclidean error stays under the evaluator's 1 mm);
-- contact: F_z/(M g) >= FZ_MIN. The two ZMP rows only add up to (hi - lo) F_z >= 0, so
-  without it F_z -> 0 "satisfies" any ZMP window (0 <= -M_y <= 0), a foot that no longer
-  presses on the ground; the evaluator requires F_z > 0.
+path and dt.  Constraints g: the rows of the named blocks of constraints.py
+(``constraints.G_BLOCKS``: ZmpBound, MomentumBand, SwingPath, Contact), block after block
+at each interior sample, of the quantities physics.casadi_functions gives (the shared
+definitions); ``offsets`` names each block's first row within a sample's rows. The joint
+limits (JointLimits) are the variables' bounds.
 
 Objective: sum_k ||W(theta^k - theta_ref^k)||^2 + lambda sum_k ||(Δ²theta^k)/dt^2||^2, the
 same function as Problem.objective.
 
 Besides the whole-trajectory expressions (``x``, ``p``, ``f``, ``g``), ``stage`` is the same
 program cut per interior sample k: an SX Function of (theta^{k-1}, theta^k, theta^{k+1}) and
-sample k's parameters that returns sample k's objective term f_k and its six constraints
+sample k's parameters that returns sample k's objective term f_k and its NG_PER constraints
 g_k, so that f = sum_k f_k and g = [g_1; ...; g_{K-1}].  The NLP backend differentiates
-this small Function once and maps the derivatives over the samples (issue 3).
+this small Function once and maps the derivatives over the samples.
 """
 from __future__ import annotations
 
 import casadi as ca
 import numpy as np
 
+from . import constraints as cons
 from . import physics
+from .constraints import ANKLE_BOX_MM, BIG, FZ_MIN, NG_PER  # noqa: F401 - the program's constants
 from .problem import Problem
-
-ANKLE_BOX_MM = 0.5
-BIG = 1e19
-FZ_MIN = 0.01  # F_z >= 1 % of the static weight M g (eq. 2): the foot presses on the ground
-NG_PER = 6  # constraints per interior sample: zmp_lo, zmp_hi, h/band, ankle_x, ankle_z, F_z
 
 
 class Formulation:
@@ -58,17 +50,19 @@ class Formulation:
         Fz, mMy = fns["zmp"].map(K - 1)(X[:, :-2], X[:, 1:-1], X[:, 2:], Z[:, :-2], Z[:, 1:-1],
                                         Z[:, 2:], dt)
         h = fns["hc"].map(K - 1)(X[:, 1:-1], X[:, 2:], Z[:, 1:-1], Z[:, 2:], dt)
-        # interleave per sample: [zmp_lo, zmp_hi, h, ankle_x, ankle_z, F_z] for k = 1..K-1
+        # per sample k = 1..K-1, the blocks' rows one after the other (cons.OFFSETS)
         G = _constraints(pb, Fz, mMy, h, A[:, 1:-1], lo, hi, band, aref)
         self.ng_per = NG_PER
+        self.offsets = dict(cons.OFFSETS)
         g = ca.reshape(G, -1, 1)
         f = _objective(pb, Q[:, :-2], Q[:, 1:-1], Q[:, 2:], qref[:, 1:-1], dt)
         self.x, self.g, self.f = x, g, f
         self.p = ca.vertcat(ca.reshape(qref, -1, 1), lo.T, hi.T, band, ca.reshape(aref, -1, 1), dt)
-        self.lbg = np.tile([0.0, 0.0, -1.0, -ANKLE_BOX_MM, -ANKLE_BOX_MM, FZ_MIN], K - 1)
-        self.ubg = np.tile([BIG, BIG, 1.0, ANKLE_BOX_MM, ANKLE_BOX_MM, BIG], K - 1)
-        self.lbx = np.tile(pb.limits[:, 0], K - 1)
-        self.ubx = np.tile(pb.limits[:, 1], K - 1)
+        self.lbg = np.tile([v for b in cons.G_BLOCKS for v in b.lower], K - 1)
+        self.ubg = np.tile([v for b in cons.G_BLOCKS for v in b.upper], K - 1)
+        lo_x, hi_x = cons.LIMITS.bounds(pb)
+        self.lbx = np.tile(lo_x, K - 1)
+        self.ubx = np.tile(hi_x, K - 1)
         self.n_p = int(self.p.shape[0])
         self.stage = _stage_function(pb, fns)
 
@@ -116,11 +110,12 @@ class Formulation:
 
 
 def _constraints(pb: Problem, Fz, mMy, h, ankle, lo, hi, band, aref):
-    """The six scaled constraint rows [zmp_lo; zmp_hi; h/band; ankle_x mm; ankle_z mm; F_z/(M g)],
-    one column per sample (one sample or all of them)."""
-    Mg = float(pb.w.sum()) * physics.G
-    return ca.vertcat((mMy - lo * Fz) / Mg, (hi * Fz - mMy) / Mg, h / band, (ankle - aref) * 1000.0,
-                      Fz / Mg)
+    """The NG_PER scaled constraint rows of the blocks (cons.G_BLOCKS, in order), one column per
+    sample (one sample or all of them)."""
+    c = {"Fz": Fz, "minus_My": mMy, "h": h, "zmp_lower": lo, "zmp_upper": hi, "band": band,
+         "Mg": float(pb.w.sum()) * physics.G, "ankle_x": ankle[0, :], "ankle_z": ankle[1, :],
+         "ankle_ref_x": aref[0, :], "ankle_ref_z": aref[1, :]}
+    return ca.vertcat(*[row for b in cons.G_BLOCKS for row in b.g(c)])
 
 
 def _objective(pb: Problem, qm, q, qp, qref, dt):

@@ -13,63 +13,28 @@ import numpy as np
 
 from . import physics
 from .atomic import atomic_write_text
-from .evaluate import evaluate
+from .constraints import shortfalls
+from .evaluate import evaluate, reference_evaluation
 from .problem import SMOOTHNESS, Problem
+from .solvers.base import STATUSES, SolverResult
 
 SCHEMA = "snapopt.solution/1"
-STATUSES = ("converged", "max_iterations", "infeasible", "failed")
 
 
-@dataclass
-class Solution:
-    """A backend's answer, judged by the evaluator.
+@dataclass(frozen=True, eq=False, kw_only=True)
+class Solution(SolverResult):
+    """A backend's answer (the SolverResult fields) with the evaluator's verdict; made by ``judge``.
 
-    ``q`` [K+1, n] rad; ``status`` is the solver's ending (one of STATUSES); ``feasible`` is
-    the evaluator's verdict on ``q``, never the solver's claim. Times in s.
+    ``q`` [K+1, n] rad; ``status`` is the solver's ending (one of STATUSES) after the rules
+    of ``judge``; ``feasible`` is the evaluator's verdict on ``q``, never the solver's claim.
+    ``solver``: the backend's name; ``evaluation``/``initial``: the evaluator on ``q`` and on
+    the reference. ``warm`` (warm-start data) is not written to files. Times in s.
     """
 
     problem: Problem
     solver: str
-    q: np.ndarray
-    status: str
-    iterations: int
-    solve_time_s: float
-    build_time_s: float = 0.0
-    history: list = field(default_factory=list)
-    info: dict = field(default_factory=dict)
-    message: str = ""
-    options: dict = field(default_factory=dict)
-
-    def __post_init__(self):
-        self.message = str(self.message or "")
-        if self.status not in STATUSES:
-            raise ValueError(f"unknown status {self.status!r}")
-        q = np.asarray(self.q, dtype=float)
-        if not np.all(np.isfinite(q)):
-            # No NaN ever reaches the output: keep the reference where the backend broke.
-            bad = np.argwhere(~np.isfinite(q))
-            self.message = (self.message + "; " if self.message else "") + (
-                f"non-finite joint angle from the solver at sample {bad[0][0]}, joint "
-                f"{self.problem.joints[bad[0][1]]}; the reference is reported instead")
-            self.status = "failed"
-            q = self.problem.q_ref.copy()
-        self.q = q
-        self.evaluation = evaluate(self.problem, self.q)
-        self.initial = evaluate(self.problem, self.problem.q_ref)
-        fz = self.evaluation["fz"][1:-1]
-        if self.status == "converged" and np.any(fz <= 0):
-            # A "converged" answer whose ZMP is meaningless (the foot would have to pull on
-            # the ground) is not an answer: say so rather than claim convergence.
-            k = int(np.argmax(fz <= 0)) + 1
-            self.message = (self.message + "; " if self.message else "") + (
-                f"the solver reports convergence but the vertical ground force F_z = {fz[k - 1]:.3g} N "
-                f"<= 0 at sample {k} (t = {self.problem.t[k]:.3f} s): the stance foot would leave the ground")
-            self.status = "failed"
-        elif self.status == "converged" and not self.evaluation["feasible"]:
-            note = ("the solver's own criteria hold, but the evaluator finds the trajectory not feasible: "
-                    + ", ".join(_shortfalls(self.problem, self.evaluation["metrics"])))
-            if note not in self.message:      # a loaded Solution already says so
-                self.message = (self.message + "; " if self.message else "") + note
+    evaluation: dict
+    initial: dict
 
     # ---- convenient views ----
     @property
@@ -186,19 +151,55 @@ class Solution:
         return buf.getvalue()
 
 
-def _shortfalls(p: Problem, m: dict) -> list[str]:
-    """Which feasibility checks of the evaluator fail, in words."""
-    out = []
-    if not m["max_zmp_violation_m"] <= p.zmp_tol:
-        out.append(f"ZMP {m['max_zmp_violation_m'] * 1000:.3g} mm outside the foot")
-    if not m["max_momentum_violation"] <= p.momentum_tol:
-        out.append(f"|h_n| {m['max_momentum_violation']:.3g} beyond the band")
-    if not m["max_swing_ankle_error_m"] <= p.ankle_tol + 1e-9:
-        out.append(f"swing ankle {m['max_swing_ankle_error_m'] * 1000:.3g} mm off its path "
-                   f"(tolerance {p.ankle_tol * 1000:g} mm)")
-    if m["max_limit_violation_deg"] > 0:
-        out.append(f"a joint {m['max_limit_violation_deg']:.3g} deg beyond its limit")
-    return out or ["non-finite values"]
+def judge(problem: Problem, result: SolverResult, solver: str, history=None) -> Solution:
+    """The Solution of ``result``: the evaluator's verdict on its trajectory, and the two rules
+    that overrule a backend's status.
+
+    - A trajectory with a non-finite angle is never reported: the reference is reported
+      instead, status "failed", and the message names the first bad sample and joint (no
+      NaN reaches a file).
+    - "converged" with F_z <= 0 at some interior sample is "failed": the ZMP is meaningless
+      where the stance foot would have to pull on the ground.
+    - "converged" but not feasible by the evaluator keeps its status; the message says which
+      criterion fails (the backend's own test passed, the evaluator's did not).
+    ``history``: the IterationRecord rows (the front door's HistoryLogger); default
+    ``result.history``.
+    """
+    p = problem
+    message = str(result.message or "")
+    status = result.status
+    if status not in STATUSES:
+        raise ValueError(f"unknown status {status!r}")
+    q = np.asarray(result.q, dtype=float)
+    if q.shape != (p.K + 1, p.n):
+        raise ValueError(f"{solver}: q has shape {q.shape}, expected ({p.K + 1}, {p.n})")
+
+    def note(text):
+        return (message + "; " if message else "") + text
+
+    if not np.all(np.isfinite(q)):
+        bad = np.argwhere(~np.isfinite(q))
+        message = note(f"non-finite joint angle from the solver at sample {bad[0][0]}, joint "
+                       f"{p.joints[bad[0][1]]}; the reference is reported instead")
+        status = "failed"
+        q = p.q_ref.copy()
+    evaluation = evaluate(p, q)
+    fz = evaluation["fz"][1:-1]
+    if status == "converged" and np.any(fz <= 0):
+        k = int(np.argmax(fz <= 0)) + 1
+        message = note(f"the solver reports convergence but the vertical ground force F_z = {fz[k - 1]:.3g} N "
+                       f"<= 0 at sample {k} (t = {p.t[k]:.3f} s): the stance foot would leave the ground")
+        status = "failed"
+    elif status == "converged" and not evaluation["feasible"]:
+        text = ("the solver's own criteria hold, but the evaluator finds the trajectory not feasible: "
+                + ", ".join(shortfalls(p, evaluation["violations"])))
+        if text not in message:      # a loaded Solution already says so
+            message = note(text)
+    return Solution(problem=p, solver=solver, q=q, status=status, iterations=int(result.iterations),
+                    solve_time_s=float(result.solve_time_s), evaluation=evaluation,
+                    initial=reference_evaluation(p), build_time_s=float(result.build_time_s),
+                    history=list(result.history if history is None else history), info=dict(result.info),
+                    message=message, options=dict(result.options), warm=result.warm)
 
 
 def _zmp_block(p: Problem, e: dict) -> dict:
@@ -258,10 +259,12 @@ def load_solution(path) -> Solution:
         q = np.array(d["q"], dtype=float)
         if q.shape != (problem.K + 1, problem.n):
             raise InputError(f"{path}: q: expected [{problem.K + 1}][{problem.n}] angles, got shape {q.shape}")
-        return Solution(problem=problem, solver=str(d["solver"]), q=q, status=d["status"],
-                        iterations=int(d["iterations"]), solve_time_s=float(d["solve_time_s"]),
-                        build_time_s=float(d.get("build_time_s", 0.0)), history=d.get("history", []),
-                        info=d.get("info", {}), message=d.get("message", ""), options=d.get("options", {}))
+        result = SolverResult(q=q, status=d["status"], iterations=int(d["iterations"]),
+                              solve_time_s=float(d["solve_time_s"]),
+                              build_time_s=float(d.get("build_time_s", 0.0)), history=d.get("history", []),
+                              info=d.get("info", {}), message=d.get("message", ""),
+                              options=d.get("options", {}))
+        return judge(problem, result, solver=str(d["solver"]))
     except KeyError as e:
         raise InputError(f"{path}: missing required field {e.args[0]!r}") from None
     except (TypeError, ValueError) as e:   # wrong types, or a status that is not one of STATUSES

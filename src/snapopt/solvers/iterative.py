@@ -1,4 +1,4 @@
-"""The paper's iterative projection scheme (§3), with the corrections of PAPER_NOTES.md.
+"""The paper's iterative projection scheme (§3), with the corrections of docs/paper-notes.md.
 
 Each iteration: balance adaptation (eqs. 12-24), then momentum adaptation (eqs. 25-41),
 each followed by the joint update theta += J^dagger dx (eqs. 24, 41).
@@ -28,22 +28,48 @@ each followed by the joint update theta += J^dagger dx (eqs. 24, 41).
 """
 from __future__ import annotations
 
-import sys
 import time
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import solve_banded
 
 from .. import physics
+from ..callbacks import IterationRecord, report
+from ..constraints import verdict
 from ..errors import InputError
 from ..evaluate import criteria
 from ..problem import Problem
-from ..solution import Solution
+from .base import Backend, SolverResult, max_iter_option, option, options_dict, verbose_option
 
-DEFAULTS = dict(alpha=0.8, max_iter=100, paper_exact=False, momentum_step="smooth", smoothing_time=0.02,
-                vertical_weight=3.0, zmp_margin=1e-3, momentum_margin=0.05, diverge_window=8,
-                max_step_rad=0.2, verbose=False)
-_FLAGS = ("paper_exact", "verbose")
+
+@dataclass(frozen=True)
+class IterativeOptions:
+    """The iterative scheme's options (docs: README "Solvers")."""
+
+    max_iter: int = max_iter_option(100, "iterations of balance + momentum adaptation")
+    alpha: float = option(0.8, "step fraction of every projection (eqs. 18, 36)", min=0, min_open=True)
+    paper_exact: bool = option(False, "the paper's raw theta += J^+ dx (no swing-ankle task, no limits, "
+                                      "no step cap)", flag="--paper-exact")
+    momentum_step: str = option("smooth", "smooth (default) or paper, the momentum step of eqs. 34-40 "
+                                          "as written", choices=("smooth", "paper"), flag="--momentum-step")
+    smoothing_time: float = option(0.02, "s, time scale of the smooth momentum step's penalty", min=0)
+    vertical_weight: float = option(3.0, "weight of the masses' vertical side motion in the joint step",
+                                    min=0)
+    zmp_margin: float | None = option(None, "m, target inside the ZMP bounds (default min(1 mm, 10 % of "
+                                            "the foot)); less than half the foot", min=0)
+    momentum_margin: float = option(0.05, "target inside the band, a fraction of it", min=0, max=1,
+                                    max_open=True)
+    diverge_window: int = option(8, "iterations without a new best before a growing violation is "
+                                    "'failed'", min=1)
+    max_step_rad: float = option(0.2, "rad, largest joint step (not with paper_exact)", min=0)
+    verbose: bool = verbose_option()
+
+
+# The scheme's own stop test: the ZMP bound and the momentum band (constraints.py); the swing
+# path and the limits are kept by the joint step itself (not with paper_exact).
+OWN_CRITERIA = ("zmp", "momentum")
+ZMP_MARGIN = 1e-3   # m, the default zmp_margin on a foot of 2 cm or more
 EXPLODE = 50.0  # a step over EXPLODE * max_step_rad means the linear systems blew up
 
 
@@ -206,49 +232,18 @@ def _bounded(step, limit, cap=True):
     return step, ""
 
 
-def _options(given: dict) -> dict:
-    unknown = sorted(set(given) - set(DEFAULTS))
-    if unknown:
-        raise InputError(f"iterative: unknown option(s) {', '.join(unknown)}; "
-                         f"options are {', '.join(sorted(DEFAULTS))}")
-    o = dict(DEFAULTS)
-    o.update({k: v for k, v in given.items() if v is not None})
-    for k, v in o.items():
-        if k == "momentum_step":
-            if v not in ("smooth", "paper"):
-                raise InputError(f"iterative: momentum_step must be 'smooth' or 'paper', got {v!r}")
-        elif k in _FLAGS:
-            if not isinstance(v, (bool, np.bool_)):
-                raise InputError(f"iterative: option {k} must be True or False, got {v!r}")
-            o[k] = bool(v)
-        elif k == "max_iter":
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
-                raise InputError(f"iterative: option max_iter must be an integer >= 0, got {v!r}")
-        elif isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
-            raise InputError(f"iterative: option {k} must be a finite number >= 0, got {v!r}")
-    if o["alpha"] <= 0:
-        raise InputError(f"iterative: option alpha must be > 0, got {o['alpha']!r}")
-    if isinstance(o["diverge_window"], bool) or o["diverge_window"] < 1 or o["diverge_window"] != int(o["diverge_window"]):
-        raise InputError(f"iterative: option diverge_window must be an integer >= 1, got {o['diverge_window']!r}")
-    if o["momentum_margin"] >= 1:
-        raise InputError(f"iterative: option momentum_margin must be < 1 (a fraction of the band), "
-                         f"got {o['momentum_margin']!r}")
-    o["max_iter"] = int(o["max_iter"])
-    return o
-
-
-def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
-    """Run the iterative scheme from the reference (or ``q0`` [K+1, n]); options in DEFAULTS."""
-    o = _options(options)
+def solve(problem: Problem, options: IterativeOptions, callbacks=()) -> SolverResult:
+    """Run the iterative scheme from the reference; each iterate goes to ``callbacks``."""
+    o = options_dict(options)
     p = problem
     width = float(np.min(p.zmp_upper - p.zmp_lower))
-    if options.get("zmp_margin") is None:          # the default: at most 10 % of a small foot
-        o["zmp_margin"] = min(o["zmp_margin"], 0.1 * width)
+    if o["zmp_margin"] is None:          # the default: at most 10 % of a small foot
+        o["zmp_margin"] = min(ZMP_MARGIN, 0.1 * width)
     elif o["zmp_margin"] >= 0.5 * width:
         raise InputError(f"iterative: option zmp_margin must be less than half the foot "
                          f"({0.5 * width * 1000:g} mm), got {o['zmp_margin'] * 1000:g} mm")
     t0 = time.perf_counter()
-    q = (p.q_ref if q0 is None else np.asarray(q0, float)).copy()
+    q = p.q_ref.copy()
     history, status, message = [], "max_iterations", ""
     best = np.inf
     best_q, best_it, best_score = q.copy(), 0, np.inf   # the least-violating iterate (reported if not converged)
@@ -260,17 +255,12 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
         zv, hv, Fz, mMy, h = _violations(p, x, z)
         zmax, hmax = float(zv.max()), float(hv.max())
         score = zmax / max(p.model.toe + p.model.heel, 1e-9) + hmax / max(p.band_n, 1e-12)
-        history.append({"iteration": it, "max_zmp_violation_m": zmax, "max_momentum_violation": hmax,
-                        "objective": p.objective(q)})
-        if o["verbose"]:
-            print(f"iterative {it:4d}: max ZMP violation {zmax * 1000:10.4f} mm, max momentum violation "
-                  f"{hmax:.3e}, objective {history[-1]['objective']:.6g}", file=sys.stderr)
-        if callback is not None:
-            callback(it, q)
+        history.append(IterationRecord(it, p.objective(q), zmax, hmax))
+        report(callbacks, history[-1])
         if not (np.isfinite(zmax) and np.isfinite(hmax)):
             status, message = "failed", f"non-finite criteria at iteration {it}"
             break
-        if zmax <= p.zmp_tol and hmax <= p.momentum_tol:
+        if verdict(p, {"zmp": zmax, "momentum": hmax}, names=OWN_CRITERIA):
             status = "converged"
             break
         if score < best_score:
@@ -321,9 +311,13 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
         info["reported_iteration"] = best_it
         message = (message + "; " if message else "") + (
             f"the least-violating iterate is reported (iteration {best_it} of {it}; "
-            f"max ZMP violation {history[best_it]['max_zmp_violation_m'] * 1000:.3g} mm, "
-            f"max momentum violation {history[best_it]['max_momentum_violation']:.3g})")
+            f"max ZMP violation {history[best_it].max_zmp_violation_m * 1000:.3g} mm, "
+            f"max momentum violation {history[best_it].max_momentum_violation:.3g})")
     elapsed = time.perf_counter() - t0
-    return Solution(problem=p, solver="iterative", q=q, status=status, iterations=it,
-                    solve_time_s=elapsed, history=history, message=message, info=info,
-                    options=o)
+    return SolverResult(q=q, status=status, iterations=it, solve_time_s=elapsed, message=message, info=info,
+                        options=o)
+
+
+BACKEND = Backend(name="iterative", options=IterativeOptions, solve=solve,
+                  goals={"solve_s": 0.020, "faster_than": ("nlp", 3.0), "scaling_p": 1.2, "family_success": 0.9},
+                  summary="the paper's iterative projection scheme (§3), the reference; no build")

@@ -1,4 +1,4 @@
-"""The NLP backend (issue 3): the Problem as a nonlinear program, solved by Ipopt via CasADi.
+"""The NLP backend: the Problem as a nonlinear program, solved by Ipopt via CasADi.
 
 The program is ``formulation.Formulation`` (variables theta^1..theta^{K-1}, ZMP bound in
 moment form, momentum band, swing ankle in a ±0.5 mm box per axis, joint limits as variable
@@ -16,7 +16,7 @@ Build once, solve many:
 - The reference, ZMP bounds, band, swing-ankle path and dt enter through ``p``; the bounds
   ``lbx/ubx/lbg/ubg`` are passed per solve. The derivatives are cached by
   ``Problem.shape_key`` (model, K, weights, smoothness; ``cache.ShapeCache``, least recently
-  used out): a new motion of the same shape reuses them. ``BUILD_COUNT`` counts the builds.
+  used out): a new motion of the same shape reuses them. ``BUILDS.builds`` counts the builds.
 - Ipopt instances are cheap once the derivatives exist (~10 ms); one is kept per shape and
   per option set (the warm-start options are Ipopt options, fixed at creation).
 
@@ -41,19 +41,19 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sps
 
+from .. import constraints as cons
+from ..callbacks import IterationRecord, report
 from ..errors import InputError
 from ..formulation import NG_PER, Formulation
 from ..problem import Problem
-from ..solution import Solution
-from .cache import ShapeCache
+from .base import Backend, SolverResult, max_iter_option, option, verbose_option
+from .cache import BuildCache
 
-BUILD_COUNT = 0          # derivative builds in this process (one per new problem shape)
-SOLVER_COUNT = 0         # Ipopt instances created in this process
 MAP_THREADS = 1          # >1: evaluate the mapped stage derivatives on that many threads
-_CACHE_SIZE = 8
-_CACHE = ShapeCache(_CACHE_SIZE)   # shape_key -> _Built
-
-OPTIONS = ("max_iter", "warm_start", "ipopt_options", "verbose")
+CACHE_SIZE = 8
+# shape_key -> _Built; BUILDS.builds counts derivative builds, BUILDS.events["ipopt_instances"]
+# the Ipopt instances created
+BUILDS = BuildCache(CACHE_SIZE)
 DEFAULT_MAX_ITER = 200
 
 # This backend's Ipopt settings; the user's ipopt_options override any of them.
@@ -109,14 +109,9 @@ class _Built:
     recorder: "_IterateRecorder | None" = None
 
 
-def build_count() -> int:
-    """How many times derivatives were built in this process (a test hook)."""
-    return BUILD_COUNT
-
-
 def clear_cache() -> None:
     """Forget every built solver (the next solve of any shape builds again)."""
-    _CACHE.clear()
+    BUILDS.clear()
 
 
 _G_IN = ca.nlpsol_out().index("g")   # the iteration callback's inputs are nlpsol's outputs
@@ -128,8 +123,9 @@ class _IterateRecorder(ca.Callback):
     Ipopt's intermediate callback (what CasADi records in ``stats()["iterations"]``) reports
     the primal infeasibility of its internal problem, slacks included (``d(x) - s``), which
     can stay above ``constr_viol_tol`` at a solution whose constraints hold. This records the
-    violation of the NLP itself, the quantity Ipopt prints in its ``inf_pr`` column: one
-    entry per callback, as CasADi's record has.
+    violation of the NLP itself, the quantity Ipopt prints in its ``inf_pr`` column, and
+    keeps g itself (``gs``), from which the constraint blocks give the evaluator's criteria:
+    one entry per callback, as CasADi's record has.
     """
 
     def __init__(self, lbg, ubg):
@@ -137,6 +133,7 @@ class _IterateRecorder(ca.Callback):
         self.lbg, self.ubg = np.asarray(lbg, float), np.asarray(ubg, float)
         self._g = ca.Sparsity.dense(self.lbg.size)
         self.rows: list = []
+        self.gs: list = []
         self.construct("snapopt_nlp_iterates", {})
 
     def get_n_in(self):
@@ -160,8 +157,10 @@ class _IterateRecorder(ca.Callback):
             g = np.asarray(arg[_G_IN], float).ravel()
             v = float(max(np.max(self.lbg - g, initial=0.0), np.max(g - self.ubg, initial=0.0)))
             self.rows.append(v if math.isfinite(v) else None)
+            self.gs.append(g.copy())
         except Exception:        # noqa: BLE001 - a record must never stop the solve
             self.rows.append(None)
+            self.gs.append(None)
         except BaseException:    # a Ctrl-C handled in here (_sigint_watch keeps it): stop Ipopt
             return [1]           # (User_Requested_Stop)
         return [0]
@@ -195,7 +194,6 @@ def _scatter(block: ca.Sparsity, nblocks: int, shape: tuple, rows, cols, upper: 
 
 
 def _build(problem: Problem) -> _Built:
-    global BUILD_COUNT
     t0 = time.perf_counter()
     F = Formulation(problem)
     n, K, m = F.n, F.K, F.K - 1
@@ -235,24 +233,20 @@ def _build(problem: Problem) -> _Built:
         "hess_lag": ca.Function("nlp_hess_l", [X, P, SIG, LAM], [ca.MX(spH, ca.mtimes(AH, Hloc.nz[:]))],
                                 ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"]),
     }
-    BUILD_COUNT += 1
     return _Built(form=F, fns=fns, build_time_s=time.perf_counter() - t0)
 
 
 def _get_built(problem: Problem) -> tuple[_Built, bool]:
-    b, built, _ = _CACHE.get(problem, _build)
+    b, built, _ = BUILDS.get(problem, _build)
     return b, built
 
 
 # ---------------------------------------------------------------- Ipopt options
 
-def _normalise_options(ipopt_options) -> dict:
+def _normalise_options(backend: str, ipopt_options) -> dict:
     """User Ipopt options: names with or without ``ipopt.``; True/False -> "yes"/"no"."""
     if ipopt_options is None:
         return {}
-    if not isinstance(ipopt_options, dict):
-        raise InputError(f"nlp: ipopt_options: expected a mapping of Ipopt option names to values, "
-                         f"got {type(ipopt_options).__name__}")
     out = {}
     for k, v in ipopt_options.items():
         if not isinstance(k, str) or not k.strip():
@@ -289,7 +283,6 @@ def _nlpsol(b: _Built, ipopt: dict, verbose: bool, record: bool = False):
 
 def _create_solver(b: _Built, ipopt: dict, user: dict, verbose: bool):
     """An Ipopt instance on the cached derivatives; a bad option -> InputError naming it."""
-    global SOLVER_COUNT
     said = io.StringIO()
     try:
         # Ipopt explains a bad value on stdout even at print_level 0: keep it for the message.
@@ -297,7 +290,7 @@ def _create_solver(b: _Built, ipopt: dict, user: dict, verbose: bool):
             S = _nlpsol(b, ipopt, verbose, record=True)
     except RuntimeError as e:
         raise _option_error(b, str(e), said.getvalue(), ipopt, user, verbose) from None
-    SOLVER_COUNT += 1
+    BUILDS.count("ipopt_instances")
     return S
 
 
@@ -377,8 +370,8 @@ def _replay_stderr(text: str, interrupted: bool) -> None:
         sys.stderr.write(text)
 
 
-def _history(stats: dict, violations: list) -> list:
-    """One row per call of Ipopt's intermediate callback, from Ipopt's own record (CasADi's
+def _history(problem: Problem, stats: dict, violations: list, gs: list) -> list[IterationRecord]:
+    """One record per call of Ipopt's intermediate callback, from Ipopt's own record (CasADi's
     ``stats()["iterations"]``) and the recorder's violations (one entry per call each).
 
     Row 0 is the starting point, then one row per iteration; Ipopt calls back twice for the
@@ -393,40 +386,59 @@ def _history(stats: dict, violations: list) -> list:
 
     rows = []
     for i, f in enumerate(obj):
-        row = {"iteration": i, "objective": num(f),
-               "max_constraint_violation": violations[i] if i < len(violations) else None}
+        extra = {"max_constraint_violation": violations[i] if i < len(violations) else None}
         for key, name in (("inf_pr", "ipopt_inf_pr"), ("inf_du", "ipopt_inf_du"), ("mu", "ipopt_mu"),
                           ("alpha_pr", "alpha_pr"), ("alpha_du", "alpha_du")):
             vals = its.get(key)
             if vals is not None and i < len(vals):
-                row[name] = num(vals[i])
-        rows.append(row)
+                extra[name] = num(vals[i])
+        blocks = cons.violations_from_g(problem, gs[i]) if i < len(gs) and gs[i] is not None else {}
+        rows.append(IterationRecord(i, num(f), _finite(blocks.get("zmp")), _finite(blocks.get("momentum")),
+                                    extra))
     return rows
+
+
+def _finite(v):
+    return v if v is not None and math.isfinite(v) else None
 
 
 # ---------------------------------------------------------------- solve
 
-def solve(problem: Problem, max_iter=None, warm_start="reference", ipopt_options=None, verbose=False,
-          **unknown) -> Solution:
-    """Solve ``problem`` with Ipopt. Returns a Solution (``feasible`` is the evaluator's verdict).
+def _check_warm_start(backend: str, v):
+    """"reference", "iterative" or a previous Solution (anything with problem, q, solver, warm)."""
+    if isinstance(v, str) and v in ("reference", "iterative"):
+        return v
+    if not isinstance(v, str) and all(hasattr(v, a) for a in ("problem", "q", "solver", "warm")):
+        return v
+    raise InputError(f"{backend}: option warm_start: expected 'reference', 'iterative' or a Solution, got {v!r}")
 
-    max_iter: Ipopt iterations (default 200). warm_start: "reference" (start at theta_ref),
-    "iterative" (run the iterative backend, start at its answer) or a previous Solution of
-    the same shape (see docs/backend-nlp.md). ipopt_options: Ipopt options by name
-    (``tol``, ``mu_strategy``, ...), overriding this backend's. verbose: Ipopt's own log.
+
+@dataclass(frozen=True)
+class NLPOptions:
+    """The NLP backend's options (docs/backend-nlp.md)."""
+
+    max_iter: int = max_iter_option(DEFAULT_MAX_ITER, "Ipopt iterations")
+    warm_start: object = option("reference", "start at the reference, at the iterative answer, or at a "
+                                             "previous Solution of the same shape (with its multipliers)",
+                                check=_check_warm_start, flag="--warm-start", choices=("reference", "iterative"))
+    ipopt_options: dict | None = option(None, "Ipopt options by name, overriding this backend's",
+                                        check=_normalise_options, flag="--ipopt-option", metavar="KEY=VALUE")
+    verbose: bool = verbose_option("Ipopt's own log (print_level 5) and one line per iteration")
+
+
+def solve(problem: Problem, options: NLPOptions, callbacks=()) -> SolverResult:
+    """Solve ``problem`` with Ipopt; every Ipopt iterate goes to ``callbacks`` after the solve.
+
+    warm_start: "reference" (start at theta_ref), "iterative" (run the iterative backend,
+    start at its answer) or a previous Solution of the same shape (docs/backend-nlp.md).
     """
-    if unknown:
-        raise InputError(f"nlp: unknown option(s) {', '.join(sorted(unknown))}; options are "
-                         f"{', '.join(OPTIONS)}")
     p = problem
-    user = _normalise_options(ipopt_options)
-    if max_iter is not None:
-        if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 0:
-            raise InputError(f"nlp: max_iter: expected an integer >= 0, got {max_iter!r}")
-        if "max_iter" in user and user["max_iter"] != max_iter:
-            raise InputError(f"nlp: max_iter given twice: {max_iter} and ipopt option "
-                             f"max_iter={user['max_iter']!r}")
-        user["max_iter"] = int(max_iter)
+    max_iter, warm_start, verbose = options.max_iter, options.warm_start, options.verbose
+    user = dict(options.ipopt_options or {})
+    if "max_iter" in user and user["max_iter"] != max_iter and max_iter != DEFAULT_MAX_ITER:
+        raise InputError(f"nlp: max_iter given twice: {max_iter} and ipopt option "
+                         f"max_iter={user['max_iter']!r}")
+    user.setdefault("max_iter", int(max_iter))
     b, built = _get_built(p)
     build_time = b.build_time_s if built else 0.0
     F = b.form
@@ -434,7 +446,7 @@ def solve(problem: Problem, max_iter=None, warm_start="reference", ipopt_options
     # ---- starting point ----
     info: dict = {}
     lam_x0 = lam_g0 = None
-    if isinstance(warm_start, Solution):
+    if not isinstance(warm_start, str):
         prev = warm_start
         if prev.problem.shape_key != p.shape_key:
             raise InputError(f"nlp: warm_start: the previous Solution is of another problem shape "
@@ -446,24 +458,23 @@ def solve(problem: Problem, max_iter=None, warm_start="reference", ipopt_options
         # an NLP Solution are used in both cases, with warm_start_init_point.
         same_ref = np.array_equal(prev.problem.q_ref, p.q_ref)
         x0 = F.x_of(prev.q) if same_ref else F.x_of(p.q_ref)
-        warm = getattr(prev, "warm", None)
+        warm = prev.warm
         if warm is not None:
             lam_x0, lam_g0 = warm["lam_x"], warm["lam_g"]
         start = f"solution ({prev.solver}{', same reference' if same_ref else ''})"
-    elif isinstance(warm_start, str) and warm_start == "reference":
+    elif warm_start == "reference":
         x0, start = F.x_of(p.q_ref), "reference"
-    elif isinstance(warm_start, str) and warm_start == "iterative":
-        from .iterative import solve as iterative_solve
-        it = iterative_solve(p)
+    else:   # "iterative": the iterative backend's answer, judged by the evaluator
+        from ..evaluate import evaluate
+        from .iterative import BACKEND as ITERATIVE
+        it = ITERATIVE.solve(p, ITERATIVE.options(), ())
         x0, start = F.x_of(it.q), "iterative"
         info.update(iterative_status=it.status, iterative_iterations=int(it.iterations),
-                    iterative_time_s=float(it.solve_time_s), iterative_feasible=bool(it.feasible))
-    else:
-        raise InputError(f"nlp: warm_start: expected 'reference', 'iterative' or a Solution, "
-                         f"got {warm_start!r}")
+                    iterative_time_s=float(it.solve_time_s),
+                    iterative_feasible=bool(np.all(np.isfinite(it.q)) and evaluate(p, it.q)["feasible"]))
     x0 = np.clip(np.asarray(x0, float), F.lbx, F.ubx)
 
-    ipopt = {"sb": "yes", "print_level": 5 if verbose else 0, "max_iter": DEFAULT_MAX_ITER}
+    ipopt = {"sb": "yes", "print_level": 5 if verbose else 0}
     ipopt.update(IPOPT_DEFAULTS)
     if lam_g0 is not None:
         ipopt.update(IPOPT_WARM)
@@ -478,7 +489,7 @@ def solve(problem: Problem, max_iter=None, warm_start="reference", ipopt_options
     args = dict(x0=x0, p=F.params(p), lbx=F.lbx, ubx=F.ubx, lbg=F.lbg, ubg=F.ubg)
     if lam_g0 is not None:
         args.update(lam_x0=lam_x0, lam_g0=lam_g0)
-    b.recorder.rows = []
+    b.recorder.rows, b.recorder.gs = [], []
     said = io.StringIO()
     t0 = time.perf_counter()
     with _sigint_watch() as sigint:
@@ -514,14 +525,19 @@ def solve(problem: Problem, max_iter=None, warm_start="reference", ipopt_options
                    "tol on optimality: not counted as converged; feasibility is the evaluator's verdict)")
     else:
         message = f"Ipopt: {rs}"
-    sol = Solution(problem=p, solver="nlp", q=q, status=status, iterations=iters,
-                   solve_time_s=solve_time, build_time_s=build_time, info=info, message=message,
-                   history=_history(stats, list(b.recorder.rows)),
-                   options={"max_iter": ipopt["max_iter"], "warm_start": start,
-                            "ipopt_options": dict(ipopt)})
+    for rec in _history(p, stats, list(b.recorder.rows), list(b.recorder.gs)):
+        report(callbacks, rec)
     lam_x = np.asarray(r["lam_x"], float).ravel()
     lam_g = np.asarray(r["lam_g"], float).ravel()
     finite = np.all(np.isfinite(x)) and np.all(np.isfinite(lam_x)) and np.all(np.isfinite(lam_g))
-    # For a warm start from this Solution (not written to JSON).
-    sol.warm = {"x": x, "lam_x": lam_x, "lam_g": lam_g} if finite else None
-    return sol
+    return SolverResult(q=q, status=status, iterations=iters, solve_time_s=solve_time, build_time_s=build_time,
+                        info=info, message=message,
+                        options={"max_iter": ipopt["max_iter"], "warm_start": start, "ipopt_options": dict(ipopt),
+                                 "verbose": bool(verbose)},
+                        # for a warm start from this Solution (not written to files)
+                        warm={"x": x, "lam_x": lam_x, "lam_g": lam_g} if finite else None)
+
+
+BACKEND = Backend(name="nlp", options=NLPOptions, solve=solve, builds=BUILDS,
+                  goals={"solve_s": 0.060, "build_s": 0.5, "family_success": 1.0},
+                  summary="Ipopt (CasADi) on the whole-trajectory NLP; derivatives built once per shape")

@@ -1,4 +1,4 @@
-"""Sequential quadratic programming with OSQP solving each step's QP (issue 4, ``--solver qp``).
+"""Sequential quadratic programming with OSQP solving each step's QP (``--solver qp``).
 
 The program is the NLP of :mod:`snapopt.formulation` (same variables, objective, constraints
 and bounds); every derivative comes from CasADi on its symbols, never from finite differences.
@@ -46,12 +46,14 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from .. import constraints as cons
+from ..callbacks import IterationRecord, report
 from ..errors import InputError, did_you_mean
 from ..evaluate import evaluate
 from ..formulation import Formulation
 from ..problem import Problem
-from ..solution import Solution
-from .cache import ShapeCache
+from .base import Backend, SolverResult, max_iter_option, option, verbose_option
+from .cache import BuildCache
 
 # ---- SQP constants (docs/backend-qp.md) ----
 MAX_ITER = 100            # SQP iterations
@@ -90,13 +92,12 @@ _OSQP_SETTINGS = {
     "adaptive_rho_fraction": (float, _POS), "check_termination": (int, _NONNEG),
     "check_dualgap": (bool, None), "scaled_termination": (bool, None), "time_limit": (float, _NONNEG),
 }
-_OPTIONS = ("max_iter", "osqp_options", "verbose")
 
 # ---- built once per problem shape ----
-_CACHE_SIZE = 8
-_CACHE = ShapeCache(_CACHE_SIZE)   # shape_key -> _Built
-SETUP_COUNT = 0           # OSQP setups so far (the tests check: one per solve)
-BUILD_COUNT = 0           # CasADi builds so far (one per problem shape)
+CACHE_SIZE = 8
+# shape_key -> _Built; BUILDS.builds counts the CasADi builds, BUILDS.events["osqp_setups"]
+# the OSQP set-ups (one per solve)
+BUILDS = BuildCache(CACHE_SIZE)
 
 
 @dataclass
@@ -120,7 +121,6 @@ class _Built:
 
 
 def _build(problem: Problem) -> _Built:
-    global BUILD_COUNT
     t0 = time.perf_counter()
     F = Formulation(problem)
     x, p, f, g = F.x, F.p, F.f, F.g
@@ -150,7 +150,6 @@ def _build(problem: Problem) -> _Built:
     k = kind[lab.data.astype(np.int64) - 1]
     posS = np.empty(ng, dtype=np.int64)
     posS[-2 - k[k <= -2]] = np.flatnonzero(k <= -2)
-    BUILD_COUNT += 1
     P_indptr = np.concatenate([np.array(Hsp.colind(), dtype=np.int64), np.full(ng, Hsp.nnz(), dtype=np.int64)])
     return _Built(form=F, evalf=evalf, hess=hess, J_row=J_row, J_colind=J_colind,
                   P_indptr=P_indptr, P_indices=np.array(Hsp.row(), dtype=np.int64),
@@ -160,7 +159,7 @@ def _build(problem: Problem) -> _Built:
 
 
 def _get_built(problem: Problem) -> tuple[_Built, bool]:
-    b, built, _ = _CACHE.get(problem, _build)
+    b, built, _ = BUILDS.get(problem, _build)
     return b, built
 
 
@@ -227,11 +226,9 @@ def _interrupted() -> None:
 
 # ---- options ----
 
-def _check_osqp_options(opts) -> dict:
+def _check_osqp_options(backend: str, opts) -> dict:
     if opts is None:
         return {}
-    if not isinstance(opts, dict):
-        raise InputError(f"qp: osqp_options: expected a table of OSQP settings, got {type(opts).__name__}")
     out = {}
     for k, v in opts.items():
         if k not in _OSQP_SETTINGS:
@@ -263,13 +260,14 @@ def _check_osqp_options(opts) -> dict:
     return out
 
 
-def _check_max_iter(v) -> int:
-    if v is None:
-        return MAX_ITER
-    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer, float, np.floating)) or \
-            not math.isfinite(float(v)) or float(v) != int(v) or int(v) < 0:
-        raise InputError(f"qp: max_iter: expected an integer >= 0, got {v!r}")
-    return int(v)
+@dataclass(frozen=True)
+class QPOptions:
+    """The SQP backend's options (docs/backend-qp.md)."""
+
+    max_iter: int = max_iter_option(MAX_ITER, "SQP iterations")
+    osqp_options: dict | None = option(None, "OSQP settings by name (eps_abs, polishing, ...)",
+                                       check=_check_osqp_options, flag="--osqp-option", metavar="KEY=VALUE")
+    verbose: bool = verbose_option()
 
 
 # ---- the solve ----
@@ -296,10 +294,11 @@ class _Evaluator:
 
 
 class _Point:
-    """What is evaluated at one iterate: g, J, f, grad f, the violations and the criteria."""
-    __slots__ = ("x", "g", "Jnz", "f", "grad", "v", "sigma", "viol", "zmp", "mom", "ankle", "finite")
+    """What is evaluated at one iterate: g, J, f, grad f, the violations and the criteria
+    (``blocks``: each constraint block's largest violation in the evaluator's units)."""
+    __slots__ = ("x", "g", "Jnz", "f", "grad", "v", "sigma", "viol", "blocks", "zmp", "mom", "ankle", "finite")
 
-    def __init__(self, ev: _Evaluator, x, lbg, ubg, ctx):
+    def __init__(self, ev: _Evaluator, x, lbg, ubg, problem):
         self.x = x
         self.g, self.Jnz, self.f, self.grad = ev(x)
         self.finite = bool(np.isfinite(self.f) and np.all(np.isfinite(self.g)))
@@ -308,21 +307,9 @@ class _Point:
         self.v = v_lo + v_hi
         self.sigma = np.where(v_hi > 0, -1.0, 1.0)
         self.viol = float(np.sum(self.v)) if self.finite else math.inf
-        self.zmp, self.mom, self.ankle = _criteria(self.g, ctx) if self.finite else (math.inf,) * 3
-
-
-def _criteria(g, ctx):
-    """The evaluator's three maxima from g: ZMP violation (m), momentum violation (band units),
-    swing-ankle error (m).  g per sample is [zmp_lo, zmp_hi, h/band, ankle_x mm, ankle_z mm, ...]
-    (formulation.py); the ZMP rows are F_z (zmp - lo)/(M g) and F_z (hi - zmp)/(M g), whose
-    sum is (hi - lo) F_z/(M g)."""
-    G = g.reshape(-1, ctx["ng_per"])
-    s = G[:, 0] + G[:, 1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        zv = np.where(s > 0, np.maximum(np.maximum(-G[:, 0], -G[:, 1]), 0.0) * ctx["width"] / s, np.inf)
-    mv = np.maximum(np.abs(G[:, 2]) - 1.0, 0.0) * ctx["band_n"]
-    av = np.hypot(G[:, 3], G[:, 4]) / 1000.0
-    return float(np.max(zv)), float(np.max(mv)), float(np.max(av))
+        self.blocks = cons.violations_from_g(problem, self.g) if self.finite else \
+            {b.name: math.inf for b in cons.G_BLOCKS}
+        self.zmp, self.mom, self.ankle = (self.blocks[n] for n in ("zmp", "momentum", "swing_ankle"))
 
 
 def _lin_viol(gl, lbg, ubg, tol=0.0):
@@ -330,18 +317,13 @@ def _lin_viol(gl, lbg, ubg, tol=0.0):
     return float(np.sum(np.maximum(lbg - gl - tol, 0.0)) + np.sum(np.maximum(gl - ubg - tol, 0.0)))
 
 
-def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **unknown) -> Solution:
-    """SQP from the reference trajectory, one OSQP QP per step. Returns a Solution."""
-    if unknown:
-        first = sorted(unknown)[0]
-        raise InputError(f"qp: unknown option(s) {', '.join(sorted(unknown))}{did_you_mean(first, _OPTIONS)}; "
-                         f"options are {', '.join(_OPTIONS)}")
-    max_iter = _check_max_iter(max_iter)
-    user_osqp = _check_osqp_options(osqp_options)
+def solve(problem: Problem, options: QPOptions, callbacks=()) -> SolverResult:
+    """SQP from the reference trajectory, one OSQP QP per step; each iterate goes to ``callbacks``."""
+    max_iter = options.max_iter
+    user_osqp = dict(options.osqp_options or {})
     settings = dict(OSQP_DEFAULTS)
     settings.update(user_osqp)
-    verbose = bool(verbose)
-    global SETUP_COUNT
+    verbose = options.verbose
 
     p = problem
     b, built = _get_built(p)
@@ -354,8 +336,6 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
     lbg = np.where(lbg <= -BIG, -np.inf, lbg)
     ubg = np.where(ubg >= BIG, np.inf, ubg)
     lbx, ubx = np.asarray(F.lbx, float), np.asarray(F.ubx, float)
-    ctx = {"ng_per": F.ng_per, "band_n": p.band_n,
-           "width": np.asarray(p.zmp_upper[1:-1] - p.zmp_lower[1:-1], float)}
     J = sp.csc_matrix((np.zeros(len(b.J_row)), b.J_row, b.J_colind), shape=(ng, nx))
     Hdata = np.asarray(b.hess(pp)).ravel()
     P = sp.csc_matrix((Hdata, b.P_indices, b.P_indptr), shape=(nx + ng, nx + ng))
@@ -364,9 +344,8 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
     m = 2 * ng + nx
 
     def feasible(pt, factor=1.0):
-        """Every criterion within ``factor`` times the evaluator's tolerance."""
-        return (pt.zmp <= factor * problem.zmp_tol and pt.mom <= factor * problem.momentum_tol
-                and pt.ankle <= factor * problem.ankle_tol)
+        """Every block of g within ``factor`` times the evaluator's tolerance."""
+        return cons.verdict(problem, pt.blocks, factor, names=pt.blocks)
 
     def bounds(pt, delta, g=None):
         g = pt.g if g is None else g
@@ -389,7 +368,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
     def qvec(pt, mu):
         return np.concatenate([pt.grad, np.full(ng, mu)])
 
-    cur = _Point(ev, np.clip(F.x_of(p.q_ref), lbx, ubx), lbg, ubg, ctx)
+    cur = _Point(ev, np.clip(F.x_of(p.q_ref), lbx, ubx), lbg, ubg, p)
     J.data = cur.Jnz
     mu, delta = MU0, DELTA0
     A = sp.csc_matrix((Ax_of(cur), b.A_indices, b.A_indptr), shape=(m, nx + ng))
@@ -399,7 +378,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
     except (ValueError, TypeError, osqp.OSQPException) as e:   # a setting OSQP refuses
         raise InputError(f"qp: osqp_options: OSQP rejected the settings "
                          f"{', '.join(f'{k}={v!r}' for k, v in user_osqp.items()) or '(defaults)'}: {e}") from None
-    SETUP_COUNT += 1
+    BUILDS.count("osqp_setups")
     counts = {"qp": 0, "osqp": 0, "unpolished": 0, "setups": 1}
     eps = [settings["eps_abs"], settings["eps_rel"]]
     # The next QP's starting point: the last usable QP's primal z = [d; s], moved to the
@@ -474,8 +453,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
             bad_qps += 1
             rec.update(accepted=False, step_inf_rad=0.0)
             history.append(rec)
-            if verbose:
-                _print(rec)
+            _emit(callbacks, rec)
             if bad_qps >= FAILED_QP_LIMIT:
                 status = "failed"
                 message = f"{bad_qps} unusable QPs in a row (last OSQP status {qst!r})"
@@ -507,8 +485,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
         if feasible(cur) and small and evaluate(p, F.q_of(cur.x, p))["feasible"]:
             rec["accepted"] = False
             history.append(rec)
-            if verbose:
-                _print(rec)
+            _emit(callbacks, rec)
             status = "converged"
             message = f"violations within tolerance, step {step:.2e} rad"
             break
@@ -516,8 +493,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
                 (not tr_active or delta >= DELTA_MAX):
             rec["accepted"] = False
             history.append(rec)
-            if verbose:
-                _print(rec)
+            _emit(callbacks, rec)
             status = "infeasible"
             message = (f"at the largest penalty the linearised constraints admit no reduction of the "
                        f"l1 violation {cur.viol:.4g} (best {lv:.4g}, trust radius {delta:g} rad): "
@@ -526,13 +502,12 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
         if it >= max_iter:
             rec["accepted"] = False
             history.append(rec)
-            if verbose:
-                _print(rec)
+            _emit(callbacks, rec)
             message = f"{max_iter} iterations"
             break
         # --- trial point, merit test, second-order correction ---
         phi0 = cur.f + mu * cur.viol
-        trial = _Point(ev, np.clip(cur.x + d, lbx, ubx), lbg, ubg, ctx)
+        trial = _Point(ev, np.clip(cur.x + d, lbx, ubx), lbg, ubg, p)
         ared = phi0 - (trial.f + mu * trial.viol) if trial.finite else -math.inf
         accepted = ared > 0 and ared >= ETA * pred
         soc = False
@@ -543,7 +518,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
             rec["osqp_iterations"] += qit3
             rec["qp_solves"] += 1
             if d3 is not None:
-                t2 = _Point(ev, np.clip(cur.x + d3, lbx, ubx), lbg, ubg, ctx)
+                t2 = _Point(ev, np.clip(cur.x + d3, lbx, ubx), lbg, ubg, p)
                 a2 = phi0 - (t2.f + mu * t2.viol) if t2.finite else -math.inf
                 if a2 > 0 and a2 >= ETA * pred:
                     trial, ared, accepted, soc = t2, a2, True, True
@@ -553,8 +528,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
                    merit_trial=float(phi0 - ared) if np.isfinite(ared) else None,
                    actual_decrease=float(ared) if np.isfinite(ared) else None, ratio=float(ratio))
         history.append(rec)
-        if verbose:
-            _print(rec)
+        _emit(callbacks, rec)
         if saturated and mu < MU_MAX:
             mu = min(MU_FACTOR * mu, MU_MAX)
         if accepted:
@@ -569,6 +543,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
                                     "merit": cur.f + mu * cur.viol, "trust_radius": delta,
                                     "qp_status": "not solved", "qp_solves": 0, "osqp_iterations": 0,
                                     "accepted": False})
+                    _emit(callbacks, history[-1])
                     status = "infeasible"
                     message = (f"stalled at the largest penalty: {STALL_WINDOW} accepted steps removed "
                                f"{100 * (1 - stall[-1] / stall[-1 - STALL_WINDOW]):.2g} % of the l1 violation "
@@ -601,15 +576,21 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
             "unpolished_qps": counts["unpolished"], "final_eps_abs": eps[0], "final_eps_rel": eps[1],
             "penalty": mu, "trust_radius": delta, "n_variables": nx, "n_constraints": ng,
             "osqp_settings": dict(settings), "osqp_messages": list(messages)}
-    return Solution(problem=p, solver="qp", q=q, status=status, iterations=it, solve_time_s=elapsed,
-                    build_time_s=build_time, history=history, info=info, message=message,
-                    options={"max_iter": max_iter, "osqp_options": dict(user_osqp), "verbose": verbose})
+    return SolverResult(q=q, status=status, iterations=it, solve_time_s=elapsed, build_time_s=build_time,
+                        info=info, message=message,
+                        options={"max_iter": max_iter, "osqp_options": dict(user_osqp), "verbose": verbose})
 
 
-def _print(rec):
-    print(f"qp {rec['iteration']:3d}: zmp {rec['max_zmp_violation_m'] * 1000:9.4f} mm  mom "
-          f"{rec['max_momentum_violation']:.2e}  f {rec['objective']:.6g}  merit {rec['merit']:.6g}  "
-          f"mu {rec['penalty']:.1e}  Delta {rec['trust_radius']:.1e}  "
-          f"step {rec.get('step_inf_rad', 0):.2e}  {'acc' if rec.get('accepted') else 'rej'}"
-          f"{' soc' if rec.get('second_order_correction') else ''}  {rec['qp_status']} "
-          f"({rec['qp_solves']} QP, {rec['osqp_iterations']} it)", file=sys.stderr)
+_COMMON = ("iteration", "objective", "max_zmp_violation_m", "max_momentum_violation")
+
+
+def _emit(callbacks, rec: dict) -> None:
+    """One SQP iteration's row as an IterationRecord (the SQP's own figures under ``extra``)."""
+    report(callbacks, IterationRecord(rec["iteration"], rec["objective"], rec["max_zmp_violation_m"],
+                                      rec["max_momentum_violation"],
+                                      {k: v for k, v in rec.items() if k not in _COMMON}))
+
+
+BACKEND = Backend(name="qp", options=QPOptions, solve=solve, builds=BUILDS,
+                  goals={"solve_s": 0.040, "scaling_p": 1.2, "family_success": 1.0},
+                  summary="sequential QP (OSQP) with an l1 merit and a trust region; derivatives built once per shape")
