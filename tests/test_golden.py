@@ -1,8 +1,10 @@
-"""Golden regression data for the default walk (iterative backend).
+"""Golden regression data for the default walk, one digest per backend.
 
-A silent change of the physics, the spline, the walk or the solver shows up here. After an
-intended change, regenerate with ``SNAPOPT_UPDATE_GOLDEN=1 python -m pytest tests/test_golden.py``
-and say why in the commit message.
+tests/data/golden_walk.json is the iterative backend's, tests/data/golden_<backend>.json
+every other built-in backend's. A silent change of the physics, the spline, the walk or a
+solver shows up here. After an intended change, regenerate with
+``SNAPOPT_UPDATE_GOLDEN=1 python -m pytest tests/test_golden.py`` (or
+``SNAPOPT_UPDATE_GOLDEN=nlp`` for one backend) and say why in the commit message.
 """
 import json
 import os
@@ -11,7 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-GOLDEN = Path(__file__).parent / "data" / "golden_walk.json"
+import snapopt
+from snapopt.solvers import registry
+
+DATA = Path(__file__).parent / "data"
+GOLDEN = DATA / "golden_walk.json"
 SAMPLES = [1, 10, 25, 50, 75, 90, 99]
 
 
@@ -32,16 +38,36 @@ def digest(sol):
     }
 
 
-def test_default_walk_matches_golden(walk_iterative):
-    got = digest(walk_iterative)
-    if os.environ.get("SNAPOPT_UPDATE_GOLDEN"):
-        GOLDEN.parent.mkdir(exist_ok=True)
-        GOLDEN.write_text(json.dumps(got, indent=1) + "\n")
-        pytest.skip("golden file rewritten")
-    want = json.loads(GOLDEN.read_text())
+def golden_path(backend: str) -> Path:
+    return GOLDEN if backend == "iterative" else DATA / f"golden_{backend}.json"
+
+
+def _update(backend: str) -> bool:
+    flag = os.environ.get("SNAPOPT_UPDATE_GOLDEN", "")
+    return flag in ("1", "all") or backend in flag.split(",")
+
+
+def check_golden(sol, backend):
+    got = digest(sol)
+    path = golden_path(backend)
+    if _update(backend):
+        path.parent.mkdir(exist_ok=True)
+        path.write_text(json.dumps(got, indent=1) + "\n")
+        pytest.skip(f"golden file {path.name} rewritten")
+    want = json.loads(path.read_text())
     assert got["status"] == want["status"] and got["iterations"] == want["iterations"]
     assert got["feasible"] == want["feasible"]
     for key in ("q_ref", "q", "zmp_initial", "zmp", "hn", "history_zmp"):
-        np.testing.assert_allclose(got[key], want[key], rtol=1e-6, atol=1e-9, err_msg=key)
+        np.testing.assert_allclose(np.array(got[key], float), np.array(want[key], float), rtol=1e-6, atol=1e-9,
+                                   err_msg=key)
     for key, value in want["metrics"].items():
         assert got["metrics"][key] == pytest.approx(value, rel=1e-6), key
+
+
+def test_default_walk_matches_golden(walk_iterative):
+    check_golden(walk_iterative, "iterative")
+
+
+@pytest.mark.parametrize("backend", [b for b in registry.BUILTIN if b != "iterative"])
+def test_every_builtin_backend_matches_its_golden(walk_problem, backend):
+    check_golden(snapopt.solve(walk_problem, solver=backend), backend)
