@@ -69,13 +69,12 @@ def momentum_figure(sol):
 
 
 def convergence_figure(sol):
-    """Maximum violations per iteration on a log axis."""
+    """The two criteria every backend's history holds, per iteration, on a log axis."""
     fig = _fig()
     ax = fig.add_subplot()
     h = sol.history
     series = (("max_zmp_violation_m", "o-", "max ZMP violation [m]"),
-              ("max_momentum_violation", "s-", "max |h_n| − band"),
-              ("max_constraint_violation", "^-", "max constraint violation (solver's scaled units)"))
+              ("max_momentum_violation", "s-", "max |h_n| − band"))
     for key, style, label in series:
         rows = [(r.get("iteration", i), r[key]) for i, r in enumerate(h) if r.get(key) is not None]
         if rows:
