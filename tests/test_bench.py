@@ -46,6 +46,7 @@ def test_every_default_backend_imports(name):
     assert callable(registry.get(name).solve)   # an ImportError fails here
 
 
+@pytest.mark.slow
 def test_quick_exits_0_and_writes_everything(quick, capsys):
     code, out, rep, rows = quick
     assert code == 0
@@ -63,6 +64,7 @@ def test_quick_exits_0_and_writes_everything(quick, capsys):
     assert rep["date"][:2] == "20"
 
 
+@pytest.mark.slow
 def test_head_to_head_one_row_per_solver(quick):
     _, out, rep, rows = quick
     summ = rep["head_to_head"]["summary"]
@@ -91,6 +93,7 @@ def test_head_to_head_one_row_per_solver(quick):
         assert f"| {s} |" in table
 
 
+@pytest.mark.slow
 def test_scaling_one_row_per_solver_and_size(quick):
     _, _, rep, rows = quick
     Ks = [50, 100]
@@ -105,6 +108,7 @@ def test_scaling_one_row_per_solver_and_size(quick):
             assert f["sizes"] == Ks and math.isfinite(f["p"])
 
 
+@pytest.mark.slow
 def test_family_counts_add_up(quick):
     _, _, rep, rows = quick
     fam = rep["family"]
@@ -149,6 +153,7 @@ def test_fit_exponent():
     assert bench.fit_exponent([(50, None), (100, 0.01)])["p"] is None
 
 
+@pytest.mark.slow
 def test_a_crashing_solve_is_a_failed_row(tmp_path, monkeypatch, capsys):
     calls = []
 

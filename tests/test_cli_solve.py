@@ -3,12 +3,14 @@ import json
 import subprocess
 import sys
 
+import pytest
 
 from snapopt.cli import main
 
 FILES = ["solution.json", "trajectory.csv", "zmp.png", "momentum.png", "convergence.png", "stick.png"]
 
 
+@pytest.mark.slow
 def test_solve_defaults_writes_all_files(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["solve", "--out", str(out)]) == 0
@@ -22,6 +24,7 @@ def test_solve_defaults_writes_all_files(tmp_path, capsys):
     assert not list(out.glob("*.tmp*"))
 
 
+@pytest.mark.slow
 def test_plot_redraws_from_saved_solution(tmp_path):
     out = tmp_path / "run"
     assert main(["solve", "--out", str(out), "--no-plots", "-q"]) == 0
@@ -31,6 +34,7 @@ def test_plot_redraws_from_saved_solution(tmp_path):
         assert (tmp_path / "figs" / name).exists()
 
 
+@pytest.mark.slow
 def test_animate_writes_gif(tmp_path):
     out = tmp_path / "run"
     assert main(["solve", "--model", "kid", "--out", str(out), "--animate", "-q"]) == 0
@@ -47,6 +51,7 @@ def test_paper_exact_flag_reported(tmp_path):
     assert "swing ankle" in d["message"]
 
 
+@pytest.mark.slow
 def test_momentum_step_flag_runs_the_papers_step(tmp_path, capsys):
     code = main(["solve", "--momentum-step", "paper", "--out", str(tmp_path / "p"), "--no-plots", "-q"])
     d = json.loads((tmp_path / "p" / "solution.json").read_text())
@@ -81,6 +86,7 @@ def test_list_names_bundled_files(capsys):
         assert name in out
 
 
+@pytest.mark.slow
 def test_python_dash_m_entry_point(tmp_path):
     r = subprocess.run([sys.executable, "-m", "snapopt", "solve", "--no-plots", "-q", "--out", str(tmp_path)],
                        capture_output=True, text=True, timeout=120)
@@ -88,6 +94,7 @@ def test_python_dash_m_entry_point(tmp_path):
     assert (tmp_path / "solution.json").exists()
 
 
+@pytest.mark.slow
 def test_rerun_removes_an_earlier_runs_figures(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["solve", "--out", str(out), "-q"]) == 0

@@ -157,6 +157,7 @@ def test_registered_backend_is_usable_everywhere_in_process(toy, walk_problem, t
     assert "--toy-step: applies to --solver toy, not 'iterative'" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_registered_backend_in_a_bench_run(toy, capsys):
     from snapopt import bench
     rep = bench.run(bench.BenchConfig(solvers=("iterative", "toy"), repeat=1, sample_times=(0.02,), family=1,

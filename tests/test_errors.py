@@ -176,6 +176,7 @@ def test_cli_over_bad_files(name, tmp_path, capsys):
     assert err.splitlines()[0] == f"error: {e.value.problems[0]}"
 
 
+@pytest.mark.slow
 def test_cli_bad_file_in_a_subprocess(tmp_path):
     """The real command: no traceback, one line, exit 2."""
     path = BAD / "model_cycle.toml"
@@ -586,6 +587,7 @@ def test_a_motion_made_in_code_has_its_sample_time_checked_too():
         snapopt.Problem("paper", dataclasses.replace(m, sample_time=3.0))
 
 
+@pytest.mark.slow
 def test_bench_says_which_sample_time_it_used(tmp_path, capsys):
     code = main(["bench", "--quick", "--solvers", "iterative", "--family", "0", "--sample-times", "0.015,0.02",
                  "--out", str(tmp_path / "b")])

@@ -232,6 +232,7 @@ def test_kid_model_solves():
     assert sol.metrics["objective"] <= it.metrics["objective"]
 
 
+@pytest.mark.slow
 def test_infeasible_problem_detected_is_infeasible():
     """A 1 mm foot with every joint held to the range its snapshots span: Ipopt proves it
     infeasible (Infeasible_Problem_Detected), which is the status "infeasible"."""
@@ -243,6 +244,7 @@ def test_infeasible_problem_detected_is_infeasible():
     assert sol.metrics["max_zmp_violation_m"] > 1e-3      # how far it got, from the evaluator
 
 
+@pytest.mark.slow
 def test_contact_row_keeps_the_foot_pressing():
     """The ZMP rows alone admit F_z -> 0 for any window; the contact row F_z >= FZ_MIN M g
     keeps every converged answer on the ground, so Ipopt's verdict and the evaluator's agree.
@@ -259,6 +261,7 @@ def test_contact_row_keeps_the_foot_pressing():
     assert np.all((sol.zmp[1:-1] >= 0.3 - p.zmp_tol) & (sol.zmp[1:-1] <= 0.301 + p.zmp_tol))
 
 
+@pytest.mark.slow
 def test_one_mm_foot_is_feasible_for_the_nlp():
     """Not an infeasible problem: the NLP keeps the ZMP within ±0.5 mm of the ankle, by the
     evaluator, with a positive ground force and moderate accelerations."""
@@ -350,6 +353,7 @@ def test_mapped_derivatives_equal_whole_trajectory_ad():
 
 # ---------------------------------------------------------------- the command line
 
+@pytest.mark.slow
 def test_cli_nlp_on_defaults(tmp_path):
     r = run_cli("solve", "--solver", "nlp", "--out", str(tmp_path), "--no-plots")
     assert r.returncode == 0, r.stderr
@@ -362,6 +366,7 @@ def test_cli_nlp_on_defaults(tmp_path):
     assert back.solver == "nlp" and back.feasible and back.info == d["info"]
 
 
+@pytest.mark.slow
 def test_cli_infeasible_exits_3_and_bad_option_exits_2(tmp_path):
     model = write_model_toml(tiny_foot_model(tight_limits=True), tmp_path / "tight.toml")
     r = run_cli("solve", "--solver", "nlp", "--model", str(model), "--motion", "walk", "--sample-time", "0.05",
@@ -380,6 +385,7 @@ def test_cli_infeasible_exits_3_and_bad_option_exits_2(tmp_path):
 
 # ---------------------------------------------------------------- Ctrl-C
 
+@pytest.mark.slow
 def test_ctrl_c_during_ipopt_exits_130_and_writes_nothing(tmp_path):
     model = write_model_toml(tiny_foot_model(tight_limits=True), tmp_path / "tight.toml")
     out = tmp_path / "out"

@@ -123,6 +123,7 @@ def merit_checks(sol):
     return n
 
 
+@pytest.mark.slow
 def test_merit_decreases_from_one_accepted_step_to_the_next(walk_qp):
     assert merit_checks(walk_qp) >= 1
     # a harder, still feasible problem takes several accepted steps
@@ -158,6 +159,7 @@ def test_osqp_is_set_up_once_per_solve(walk, monkeypatch):
 
 # ---- infeasible problems ----
 
+@pytest.mark.slow
 def test_infeasible_problem_is_reported_honestly():
     p = snapopt.Problem(model_from_dict(tiny_foot_model(tight_limits=True)), "walk", sample_time=0.05)
     sol = snapopt.solve(p, solver="qp")
@@ -173,6 +175,7 @@ def test_infeasible_problem_is_reported_honestly():
     json.dumps(sol.to_json_dict(), allow_nan=False)
 
 
+@pytest.mark.slow
 def test_infeasible_full_size_stops_at_max_iter_without_crash():
     p = snapopt.Problem(model_from_dict(tiny_foot_model(tight_limits=True)), "walk")
     sol = snapopt.solve(p, solver="qp", max_iter=2)
@@ -280,6 +283,7 @@ def test_max_iter_zero_reports_the_reference(walk):
 
 # ---- the command line ----
 
+@pytest.mark.slow
 def test_cli_qp_on_defaults(tmp_path):
     r = run_cli("solve", "--solver", "qp", "--out", str(tmp_path), "--no-plots",
              "--osqp-option", "eps_abs=1e-4", "--osqp-option", "polishing=true")
@@ -293,6 +297,7 @@ def test_cli_qp_on_defaults(tmp_path):
     assert back.solver == "qp" and back.feasible and back.history == d["history"]
 
 
+@pytest.mark.slow
 def test_cli_infeasible_exits_3_and_bad_setting_exits_2(tmp_path):
     model = write_model_toml(tiny_foot_model(tight_limits=True), tmp_path / "tiny_tight.toml")
     r = run_cli("solve", "--solver", "qp", "--model", str(model), "--motion", "walk", "--sample-time", "0.05",
@@ -327,6 +332,7 @@ def test_interrupted_osqp_raises_keyboard_interrupt(walk, monkeypatch):
     assert len(n) == 1
 
 
+@pytest.mark.slow
 def test_ctrl_c_during_osqp_exits_130_and_writes_nothing(tmp_path):
     model = write_model_toml(tiny_foot_model(tight_limits=True), tmp_path / "tiny_tight.toml")
     out = tmp_path / "out"

@@ -108,6 +108,7 @@ HARD = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", sorted(HARD))
 def test_hard_problem_ends_honestly(case, tmp_path, capsys):
     flag, text, infeasible = HARD[case]
@@ -186,6 +187,7 @@ def test_iterative_divergence_stops_failed(walk_problem):
     assert sol.metrics["max_zmp_violation_m"] < sol.history[-1]["max_zmp_violation_m"]
 
 
+@pytest.mark.slow
 def test_iterative_on_a_too_fine_grid_reports_no_worse_than_the_start():
     """At dt = 2 ms the scheme diverges (README, known limitations); what it reports is never
     worse than the interpolated trajectory it started from."""
@@ -234,6 +236,7 @@ def test_atomic_write_keeps_permissions_and_content(tmp_path):
     assert (p.stat().st_mode & 0o777) == (0o666 & ~atomic._UMASK)
 
 
+@pytest.mark.slow
 def test_figure_write_failing_midway(tmp_path, monkeypatch, walk_iterative):
     """A figure that fails while being drawn leaves the earlier figure whole."""
     from matplotlib.figure import Figure
@@ -250,6 +253,7 @@ def test_figure_write_failing_midway(tmp_path, monkeypatch, walk_iterative):
     assert leftovers(tmp_path) == []
 
 
+@pytest.mark.slow
 def test_cli_failure_while_writing_keeps_earlier_run(tmp_path, monkeypatch, capsys):
     """An error after solution.json is written (while plotting) publishes nothing of this run."""
     out = tmp_path / "out"
@@ -293,6 +297,7 @@ def test_ctrl_c_keeps_the_earlier_files(tmp_path, monkeypatch, capsys):
     assert snapshot_files(out) == before and leftovers(out) == []
 
 
+@pytest.mark.slow
 def test_ctrl_c_while_plotting(tmp_path, monkeypatch, capsys):
     """Ctrl-C after solution.json and a first figure are written: none of this run is published."""
     real, saved = snapopt.plot._save, []
@@ -325,6 +330,7 @@ CHILD = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(os.name != "posix", reason="SIGINT to a child process")
 def test_sigint_to_a_running_solve(tmp_path):
     out = tmp_path / "out"
@@ -350,6 +356,7 @@ def _cli(*args):
                             stderr=subprocess.PIPE, text=True, env={**os.environ, "MPLBACKEND": "Agg"})
 
 
+@pytest.mark.slow
 def test_two_runs_at_the_same_time_do_not_disturb_each_other(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     runs = [_cli("solve", "--out", str(a)), _cli("solve", "--model", "kid", "--out", str(b))]
@@ -365,6 +372,7 @@ def test_two_runs_at_the_same_time_do_not_disturb_each_other(tmp_path):
         assert sorted(p.name for p in folder.iterdir()) == sorted(("solution.json", "trajectory.csv") + FIGURES)
 
 
+@pytest.mark.slow
 def test_two_runs_into_the_same_folder_leave_whole_files(tmp_path):
     out = tmp_path / "same"
     runs = [_cli("solve", "--out", str(out), "--no-plots") for _ in range(2)]
@@ -376,6 +384,7 @@ def test_two_runs_into_the_same_folder_leave_whole_files(tmp_path):
     assert leftovers(out) == []
 
 
+@pytest.mark.slow
 def test_a_killed_runs_staging_folder_is_removed_by_the_next_run(tmp_path):
     """A run killed with SIGKILL leaves its staging folder; the next run into the same
     folder removes it, because its lock is free. A live run's folder (lock held), a folder
@@ -416,6 +425,7 @@ def test_the_command_imports_light_so_an_early_ctrl_c_is_caught():
     assert r.returncode == 0 and r.stdout.strip() == "[]", r.stdout + r.stderr
 
 
+@pytest.mark.slow
 def test_sigint_while_the_libraries_load(tmp_path):
     """SIGINT 0.1 s after start lands while numpy/scipy load (or later): one line, exit 130."""
     import time
