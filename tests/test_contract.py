@@ -5,6 +5,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +17,8 @@ from snapopt.cli import main
 from snapopt.errors import InputError
 from snapopt.solvers import registry
 from snapopt.solvers.base import Backend, SolverResult, validate_options
-from support import check_recomputation
+from support import (assert_interrupted_cleanly, check_recomputation, interrupt_cli, tiny_foot_model,
+                     write_model_toml)
 
 PLUGINS = Path(__file__).parent / "plugins"
 BACKENDS = [n for n in registry.available() if n in registry.BUILTIN]   # the real backends
@@ -107,6 +109,27 @@ def test_ctrl_c_in_a_callback_stops_the_solve(walk_problem, backend):
         raise KeyboardInterrupt
     with pytest.raises(KeyboardInterrupt):
         snapopt.solve(walk_problem, solver=backend, callbacks=[stop])
+
+
+# A long solve of each backend whose native solver takes a SIGINT itself (Ipopt through
+# CasADi's signal check, OSQP's own handler); the solver's log on stdout says when it is
+# iterating, so that the signal lands inside it.
+LONG_SOLVES = {
+    "nlp": ["--sample-time", "0.0025", "--max-iter", "100000", "-v"],
+    "qp": ["--osqp-option", "max_iter=100000000", "--osqp-option", "eps_abs=1e-12",
+           "--osqp-option", "eps_rel=1e-12", "--osqp-option", "verbose=true"],
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", [b for b in BACKENDS if b in LONG_SOLVES])
+def test_sigint_inside_the_native_solver_exits_130_and_writes_nothing(tmp_path, backend):
+    model = write_model_toml(tiny_foot_model(tight_limits=True), tmp_path / "tight.toml")
+    out = tmp_path / "out"
+    t0 = time.monotonic()
+    result = interrupt_cli("solve", "--solver", backend, "--model", str(model), "--motion", "walk",
+                           "--out", str(out), "--no-plots", *LONG_SOLVES[backend])
+    assert_interrupted_cleanly(backend, result, out, t0)
 
 
 def test_callbacks_see_what_the_history_keeps(walk_problem):

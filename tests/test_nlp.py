@@ -3,14 +3,13 @@ import copy
 import json
 import math
 import signal
-import time
 
 import casadi as ca
 import numpy as np
 import pytest
 
 import snapopt
-from support import (assert_interrupted_cleanly, check_recomputation, interrupt_cli, run_cli, tiny_foot_model,
+from support import (check_recomputation, run_cli, tiny_foot_model,
                      write_model_toml)
 from snapopt.errors import InputError
 from snapopt.formulation import FZ_MIN, NG_PER, Formulation
@@ -384,18 +383,6 @@ def test_cli_infeasible_exits_3_and_bad_option_exits_2(tmp_path):
 
 
 # ---------------------------------------------------------------- Ctrl-C
-
-@pytest.mark.slow
-def test_ctrl_c_during_ipopt_exits_130_and_writes_nothing(tmp_path):
-    model = write_model_toml(tiny_foot_model(tight_limits=True), tmp_path / "tight.toml")
-    out = tmp_path / "out"
-    t0 = time.monotonic()
-    # -v: Ipopt's log on stdout says when it is iterating (the signal must land inside Ipopt)
-    result = interrupt_cli(
-        "solve", "--solver", "nlp", "--model", str(model), "--motion", "walk", "--sample-time", "0.0025",
-        "--max-iter", "100000", "--out", str(out), "--no-plots", "-v")
-    assert_interrupted_cleanly("nlp", result, out, t0)
-
 
 def test_sigint_watch_chains_to_the_previous_handler():
     before = signal.getsignal(signal.SIGINT)

@@ -1,7 +1,6 @@
 """The sequential-QP backend: OSQP per iteration, judged by the one evaluator."""
 import json
 import math
-import time
 from types import SimpleNamespace
 
 import numpy as np
@@ -9,7 +8,7 @@ import osqp
 import pytest
 
 import snapopt
-from support import (assert_interrupted_cleanly, flat_history, check_recomputation, interrupt_cli, run_cli, tiny_foot_model,
+from support import (flat_history, check_recomputation, run_cli, tiny_foot_model,
                      write_model_toml)
 from snapopt.errors import InputError
 from snapopt.model import model_from_dict
@@ -330,19 +329,6 @@ def test_interrupted_osqp_raises_keyboard_interrupt(walk, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         snapopt.solve(walk, solver="qp")
     assert len(n) == 1
-
-
-@pytest.mark.slow
-def test_ctrl_c_during_osqp_exits_130_and_writes_nothing(tmp_path):
-    model = write_model_toml(tiny_foot_model(tight_limits=True), tmp_path / "tiny_tight.toml")
-    out = tmp_path / "out"
-    t0 = time.monotonic()
-    # a first QP that takes minutes; OSQP's verbose log (stdout) says when it is iterating
-    result = interrupt_cli(
-        "solve", "--solver", "qp", "--model", str(model), "--motion", "walk", "--out", str(out), "--no-plots",
-        "--osqp-option", "max_iter=100000000", "--osqp-option", "eps_abs=1e-12",
-        "--osqp-option", "eps_rel=1e-12", "--osqp-option", "verbose=true")
-    assert_interrupted_cleanly("qp", result, out, t0)
 
 
 def test_osqp_messages_are_kept_not_printed(walk, monkeypatch, capfd):

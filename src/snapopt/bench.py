@@ -394,7 +394,7 @@ def _measure(config, cfg, opts, problem, sizes, family, instances, rejected) -> 
                     "perturb_deg": cfg["perturb"], "seed": cfg["seed"], "quick": cfg["quick"],
                     "command_line_solver_options": opts,
                     "solver_options_used": runner.used_options,
-                    "timing": "time.perf_counter around snapopt's backend call; solve_s = wall_s - build_s "
+                    "timing": "time.perf_counter around snapopt.solve (options check, backend, evaluator); solve_s = wall_s - build_s "
                               "(the build time the backend reports); garbage collection off during the call; "
                               "one solve at a time"},
         "problem": {"model": problem.model.name, "motion": problem.motion.name, "K": problem.K,

@@ -13,7 +13,7 @@ import warnings
 from pathlib import Path
 
 from .errors import InputError, one_line
-from .workflow import (check_sample_time, flag_options, load_problem, make_problem, missing_dirs, prepare_out,
+from .workflow import (flag_options, load_problem, make_problem, missing_dirs, prepare_out,
                        print_warnings, remove_empty, resolve_ref, solver_flags, write_solution)
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_INFEASIBLE, EXIT_INTERRUPT = 0, 1, 2, 3, 130
