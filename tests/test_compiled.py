@@ -23,11 +23,11 @@ def fresh_cache(tmp_path, monkeypatch):
     d = tmp_path / "cache"
     monkeypatch.setenv("SNAPOPT_CACHE_DIR", str(d))
     nlp.clear_cache()
-    qp._CACHE.clear()
+    qp.BUILDS.clear()
     compiled._LOADED.clear()
     yield d
     nlp.clear_cache()
-    qp._CACHE.clear()
+    qp.BUILDS.clear()
     compiled._LOADED.clear()
 
 
@@ -49,10 +49,10 @@ def test_compiled_and_sx_paths_agree(walk_problem, fresh_cache, monkeypatch):
     np.testing.assert_allclose(b.q, a.q, rtol=0, atol=1e-9)
     # the qp backend reads the same per-sample library
     monkeypatch.setenv("SNAPOPT_COMPILE", "0")
-    qp._CACHE.clear()
+    qp.BUILDS.clear()
     c = snapopt.solve(walk_problem, solver="qp")
     monkeypatch.setenv("SNAPOPT_COMPILE", "1")
-    qp._CACHE.clear()
+    qp.BUILDS.clear()
     d = snapopt.solve(walk_problem, solver="qp")
     assert c.iterations == d.iterations and c.status == d.status
     assert d.metrics["objective"] == pytest.approx(c.metrics["objective"], rel=1e-9, abs=0)

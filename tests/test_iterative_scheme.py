@@ -99,13 +99,17 @@ def test_joint_step_rows_match_finite_differences(walk_problem, which):
 
 
 def test_default_is_the_joint_step_and_mass_options_choose_the_mass_step(walk_problem):
-    assert iterative.DEFAULTS["step"] == "joint"
-    assert iterative._options({})["step"] == "joint"
-    assert iterative._options({"paper_exact": True})["step"] == "mass"
-    assert iterative._options({"momentum_step": "paper"})["step"] == "mass"
+    from snapopt.solvers.base import options_dict, validate_options
+
+    def chosen(**given):
+        return iterative._choose_step(options_dict(validate_options(iterative.BACKEND, given)))["step"]
+    assert chosen() == "joint"
+    assert chosen(paper_exact=True) == "mass"
+    assert chosen(momentum_step="paper") == "mass"
+    assert snapopt.solve(walk_problem).options["step"] == "joint"
     with pytest.raises(snapopt.InputError, match="applies to step='mass'"):
         snapopt.solve(walk_problem, step="joint", momentum_step="paper")
-    with pytest.raises(snapopt.InputError, match="step must be 'joint' or 'mass'"):
+    with pytest.raises(snapopt.InputError, match="option step: expected one of 'joint', 'mass'"):
         snapopt.solve(walk_problem, step="both")
 
 

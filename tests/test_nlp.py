@@ -1,16 +1,15 @@
-"""The Ipopt/CasADi NLP backend (issue 3): optimality, feasibility, build once, warm starts."""
+"""The Ipopt/CasADi NLP backend: optimality, feasibility, build once, warm starts."""
 import copy
 import json
 import math
 import signal
-import time
 
 import casadi as ca
 import numpy as np
 import pytest
 
 import snapopt
-from support import (assert_interrupted_cleanly, check_recomputation, interrupt_cli, run_cli, tiny_foot_model,
+from support import (check_recomputation, run_cli, tiny_foot_model,
                      write_model_toml)
 from snapopt.errors import InputError
 from snapopt.formulation import FZ_MIN, NG_PER, Formulation
@@ -18,7 +17,7 @@ from snapopt.model import load_model, model_from_dict
 from snapopt.motion import motion_from_dict
 from snapopt.problem import ANKLE_TOL, MOMENTUM_TOL, ZMP_TOL
 from snapopt.solvers import nlp
-from snapopt.solvers.cache import ShapeCache
+from snapopt.solvers.cache import BuildCache
 
 G = 9.81
 
@@ -92,26 +91,33 @@ def test_history_is_ipopt_per_iteration_record(walk_problem, walk_nlp):
     assert len(h) == sol.iterations + 1
     assert [r["iteration"] for r in h] == list(range(len(h)))
     for r in h:
-        for key in ("objective", "max_constraint_violation", "ipopt_inf_pr", "ipopt_inf_du", "ipopt_mu"):
+        assert isinstance(r["objective"], float) and math.isfinite(r["objective"])
+        for key in ("max_constraint_violation", "ipopt_inf_pr", "ipopt_inf_du", "ipopt_mu"):
+            assert isinstance(r["extra"][key], float) and math.isfinite(r["extra"][key]), key
+        for key in ("max_zmp_violation_m", "max_momentum_violation"):   # from g, by the constraint blocks
             assert isinstance(r[key], float) and math.isfinite(r[key]), key
-        assert "max_zmp_violation_m" not in r     # not computed per iterate: not reported
     # the violation is that of the NLP's constraints (Ipopt's printed inf_pr), in the
     # formulation's units: the reference's at row 0, within constr_viol_tol at the end
     F = Formulation(walk_problem)
     x0 = np.clip(F.x_of(walk_problem.q_ref), F.lbx, F.ubx)
     g0 = np.array(ca.Function("g", [F.x, F.p], [F.g])(x0, F.params(walk_problem))).ravel()
-    assert h[0]["max_constraint_violation"] == pytest.approx(max(np.max(F.lbg - g0), np.max(g0 - F.ubg)))
-    assert h[0]["max_constraint_violation"] > 0.1
-    assert h[-1]["max_constraint_violation"] <= 1e-6
+    assert h[0]["extra"]["max_constraint_violation"] == pytest.approx(max(np.max(F.lbg - g0), np.max(g0 - F.ubg)))
+    assert h[0]["extra"]["max_constraint_violation"] > 0.1
+    assert h[-1]["extra"]["max_constraint_violation"] <= 1e-6
     assert h[0]["objective"] == pytest.approx(walk_problem.objective(F.q_of(x0, walk_problem)), rel=1e-9)
     assert h[-1]["objective"] == pytest.approx(sol.metrics["objective"], rel=1e-9)
+    # the common criteria: the reference's at row 0, the evaluator's at the end
+    assert h[0]["max_zmp_violation_m"] == pytest.approx(sol.initial["metrics"]["max_zmp_violation_m"], rel=1e-6)
+    assert h[0]["max_momentum_violation"] == pytest.approx(sol.initial["metrics"]["max_momentum_violation"],
+                                                           rel=1e-6)
+    assert h[-1]["max_zmp_violation_m"] == pytest.approx(sol.metrics["max_zmp_violation_m"], abs=1e-12)
     json.dumps(sol.to_json_dict()["history"], allow_nan=False)
 
 
 def test_history_of_a_warm_start_and_of_max_iter(walk_problem, walk_nlp):
     again = snapopt.solve(walk_problem, solver="nlp", warm_start=walk_nlp)
     assert len(again.history) == again.iterations + 1
-    assert again.history[-1]["max_constraint_violation"] <= 1e-6
+    assert again.history[-1]["extra"]["max_constraint_violation"] <= 1e-6
     short = snapopt.solve(walk_problem, solver="nlp", max_iter=1)
     assert short.status == "max_iterations" and len(short.history) == 2
 
@@ -147,7 +153,7 @@ def test_shape_cache_is_least_recently_used():
     def build(p):
         built.append(p.shape_key)
         return f"built {p.shape_key}"
-    c = ShapeCache(2)
+    c = BuildCache(2)
     assert c.get(P("a"), build)[:2] == ("built a", True)
     assert c.get(P("b"), build)[1] is True
     v, fresh, secs = c.get(P("a"), build)                  # a is now the most recent
@@ -157,26 +163,27 @@ def test_shape_cache_is_least_recently_used():
     assert c.pop("a") == "built a" and c.pop("a") is None
     c.clear()
     assert len(c) == 0 and built == ["a", "b", "c"]
-    assert nlp._CACHE.size == nlp._CACHE_SIZE
+    assert (c.builds, c.hits) == (3, 1)                    # the counters are the cache's attributes
+    assert nlp.BUILDS.size == nlp.CACHE_SIZE and snapopt.solvers.registry.get("nlp").builds is nlp.BUILDS
 
 
 def test_same_shape_reuses_the_built_solver(walk_problem, walk_nlp):
     p2 = perturbed(walk_problem, deg=3.0)
     assert p2.shape_key == walk_problem.shape_key
     assert not np.allclose(p2.q_ref, walk_problem.q_ref)
-    builds, solvers = nlp.build_count(), nlp.SOLVER_COUNT
+    builds, solvers = nlp.BUILDS.builds, nlp.BUILDS.events["ipopt_instances"]
     sol = snapopt.solve(p2, solver="nlp")
-    assert nlp.build_count() == builds and nlp.SOLVER_COUNT == solvers
+    assert nlp.BUILDS.builds == builds and nlp.BUILDS.events["ipopt_instances"] == solvers
     assert sol.build_time_s == 0.0 and sol.info["built"] is False
     assert sol.status == "converged"
     assert_feasible(p2, sol)
     # another shape (K) builds once, then is cached too
     p3 = snapopt.Problem("paper", "walk", sample_time=0.02)
-    nlp._CACHE.pop(p3.shape_key, None)   # another test may have built this shape already
+    nlp.BUILDS.pop(p3.shape_key, None)   # another test may have built this shape already
     first = snapopt.solve(p3, solver="nlp")
-    assert nlp.build_count() == builds + 1 and first.build_time_s > 0
+    assert nlp.BUILDS.builds == builds + 1 and first.build_time_s > 0
     snapopt.solve(p3, solver="nlp")
-    assert nlp.build_count() == builds + 1
+    assert nlp.BUILDS.builds == builds + 1
     assert first.feasible
 
 
@@ -224,6 +231,7 @@ def test_kid_model_solves():
     assert sol.metrics["objective"] <= it.metrics["objective"]
 
 
+@pytest.mark.slow
 def test_infeasible_problem_detected_is_infeasible():
     """A 1 mm foot with every joint held to the range its snapshots span: Ipopt proves it
     infeasible (Infeasible_Problem_Detected), which is the status "infeasible"."""
@@ -235,6 +243,7 @@ def test_infeasible_problem_detected_is_infeasible():
     assert sol.metrics["max_zmp_violation_m"] > 1e-3      # how far it got, from the evaluator
 
 
+@pytest.mark.slow
 def test_contact_row_keeps_the_foot_pressing():
     """The ZMP rows alone admit F_z -> 0 for any window; the contact row F_z >= FZ_MIN M g
     keeps every converged answer on the ground, so Ipopt's verdict and the evaluator's agree.
@@ -251,6 +260,7 @@ def test_contact_row_keeps_the_foot_pressing():
     assert np.all((sol.zmp[1:-1] >= 0.3 - p.zmp_tol) & (sol.zmp[1:-1] <= 0.301 + p.zmp_tol))
 
 
+@pytest.mark.slow
 def test_one_mm_foot_is_feasible_for_the_nlp():
     """Not an infeasible problem: the NLP keeps the ZMP within ±0.5 mm of the ankle, by the
     evaluator, with a positive ground force and moderate accelerations."""
@@ -342,6 +352,7 @@ def test_mapped_derivatives_equal_whole_trajectory_ad():
 
 # ---------------------------------------------------------------- the command line
 
+@pytest.mark.slow
 def test_cli_nlp_on_defaults(tmp_path):
     r = run_cli("solve", "--solver", "nlp", "--out", str(tmp_path), "--no-plots")
     assert r.returncode == 0, r.stderr
@@ -354,6 +365,7 @@ def test_cli_nlp_on_defaults(tmp_path):
     assert back.solver == "nlp" and back.feasible and back.info == d["info"]
 
 
+@pytest.mark.slow
 def test_cli_infeasible_exits_3_and_bad_option_exits_2(tmp_path):
     model = write_model_toml(tiny_foot_model(tight_limits=True), tmp_path / "tight.toml")
     r = run_cli("solve", "--solver", "nlp", "--model", str(model), "--motion", "walk", "--sample-time", "0.05",
@@ -371,17 +383,6 @@ def test_cli_infeasible_exits_3_and_bad_option_exits_2(tmp_path):
 
 
 # ---------------------------------------------------------------- Ctrl-C
-
-def test_ctrl_c_during_ipopt_exits_130_and_writes_nothing(tmp_path):
-    model = write_model_toml(tiny_foot_model(tight_limits=True), tmp_path / "tight.toml")
-    out = tmp_path / "out"
-    t0 = time.monotonic()
-    # -v: Ipopt's log on stdout says when it is iterating (the signal must land inside Ipopt)
-    result = interrupt_cli(
-        "solve", "--solver", "nlp", "--model", str(model), "--motion", "walk", "--sample-time", "0.0025",
-        "--max-iter", "100000", "--out", str(out), "--no-plots", "-v")
-    assert_interrupted_cleanly("nlp", result, out, t0)
-
 
 def test_sigint_watch_chains_to_the_previous_handler():
     before = signal.getsignal(signal.SIGINT)

@@ -192,26 +192,37 @@ def test_two_degree_push_is_feasible_again_within_two_segments(walk_problem):
 
 # ---------------------------------------------------------------- deadlines and fallback
 
+def _like_nlp(name, solve):
+    """A Backend with the NLP's options and ``solve``."""
+    import dataclasses
+    from snapopt.solvers.registry import get
+    return dataclasses.replace(get("nlp"), name=name, solve=solve, summary="a test stand-in")
+
+
 def _toy(fail_calls=(), slow_calls=(), sleep=0.0):
     """A backend that delegates to the NLP, but fails (a wild answer, status failed) or
     sleeps on the given calls (0 = the first call)."""
     calls = []
 
-    def solve(problem, **options):
+    from snapopt.solvers.base import SolverResult
+    from snapopt.solvers.registry import get
+    nlp = get("nlp")
+
+    def solve(problem, options, callbacks=()):
         i = len(calls)
         calls.append(i)
         if i in slow_calls:
             time.sleep(sleep)
         if i in fail_calls:
-            return Solution(problem=problem, solver="toy", q=problem.q_ref + 0.3, status="failed",
-                            iterations=0, solve_time_s=0.0, message="forced to fail")
-        return snapopt.solvers.registry.get_solver("nlp")(problem, **options)
+            return SolverResult(q=problem.q_ref + 0.3, status="failed", iterations=0, solve_time_s=0.0,
+                                message="forced to fail")
+        return nlp.solve(problem, options, callbacks)
     return solve, calls
 
 
 def test_failed_window_keeps_the_previous_plans_tail(walk_problem):
     solve, calls = _toy(fail_calls=(6 + 3,))    # 6 prepare solves (one per window length), then step 3 fails
-    snapopt.register("toy-fail", solve)
+    snapopt.register("toy-fail", _like_nlp("toy-fail", solve))
     planner = Planner(walk_problem, solver="toy-fail")
     assert len(calls) == len(set(planner.window_lengths())) == 6
     sol = planner.run()
@@ -227,7 +238,7 @@ def test_failed_window_keeps_the_previous_plans_tail(walk_problem):
 
 def test_deadline_counter(walk_problem):
     solve, calls = _toy(slow_calls=(6 + 2, 6 + 5), sleep=0.15)   # two steps sleep past the 0.1 s commit
-    snapopt.register("toy-slow", solve)
+    snapopt.register("toy-slow", _like_nlp("toy-slow", solve))
     planner = Planner(walk_problem, solver="toy-slow")
     sol = planner.run()
     assert planner.segments[2].deadline_missed and planner.segments[5].deadline_missed
@@ -312,7 +323,7 @@ def test_bench_online_row(walk_problem, walk_nlp):
 
 
 def _register_crash():
-    def crash(problem, **options):
+    def crash(problem, options, callbacks=()):
         raise RuntimeError("boom")
-    snapopt.register("toy-crash-online", crash)
+    snapopt.register("toy-crash-online", _like_nlp("toy-crash-online", crash))
     return True

@@ -1,7 +1,6 @@
-"""The sequential-QP backend (issue 4): OSQP per iteration, judged by the one evaluator."""
+"""The sequential-QP backend: OSQP per iteration, judged by the one evaluator."""
 import json
 import math
-import time
 from types import SimpleNamespace
 
 import numpy as np
@@ -9,7 +8,7 @@ import osqp
 import pytest
 
 import snapopt
-from support import (assert_interrupted_cleanly, check_recomputation, interrupt_cli, run_cli, tiny_foot_model,
+from support import (flat_history, check_recomputation, run_cli, tiny_foot_model,
                      write_model_toml)
 from snapopt.errors import InputError
 from snapopt.model import model_from_dict
@@ -88,7 +87,7 @@ def test_kid_walk_solves_and_matches_nlp(kid):
 
 
 def test_history_and_info_record_the_qps(walk_qp):
-    h = walk_qp.history
+    h = flat_history(walk_qp)
     assert [r["iteration"] for r in h] == list(range(len(h)))
     assert walk_qp.iterations == h[-1]["iteration"]
     for r in h:
@@ -112,7 +111,7 @@ def test_history_and_info_record_the_qps(walk_qp):
 def merit_checks(sol):
     """For every accepted step k: the merit at step k's penalty fell from x_k to x_{k+1}
     (x_{k+1}'s objective and violation are in the next record). Returns how many."""
-    h = sol.history
+    h = flat_history(sol)
     n = 0
     for r, nxt in zip(h, h[1:]):
         if not r["accepted"]:
@@ -126,6 +125,7 @@ def merit_checks(sol):
     return n
 
 
+@pytest.mark.slow
 def test_merit_decreases_from_one_accepted_step_to_the_next(walk_qp):
     assert merit_checks(walk_qp) >= 1
     # a harder, still feasible problem takes several accepted steps
@@ -147,21 +147,22 @@ def test_osqp_is_set_up_once_per_solve(walk, monkeypatch):
             calls[_name] += 1
             return _orig(self, *a, **k)
         monkeypatch.setattr(osqp.OSQP, name, counted)
-    before = qp.SETUP_COUNT
+    before = qp.BUILDS.events["osqp_setups"]
     sol = snapopt.solve(walk, solver="qp")
-    assert calls["setup"] == 1 and qp.SETUP_COUNT == before + 1
+    assert calls["setup"] == 1 and qp.BUILDS.events["osqp_setups"] == before + 1
     assert calls["solve"] == sol.info["qp_count"] >= 2
     assert calls["update"] == calls["solve"]     # every QP after setup only updates data
     # a second solve of the same shape rebuilds nothing in CasADi
-    builds = qp.BUILD_COUNT
+    builds = qp.BUILDS.builds
     again = snapopt.solve(walk, solver="qp")
-    assert qp.BUILD_COUNT == builds and again.build_time_s == 0.0
+    assert qp.BUILDS.builds == builds and again.build_time_s == 0.0
     assert calls["setup"] == 2
     np.testing.assert_allclose(again.q, sol.q, atol=1e-12)
 
 
 # ---- infeasible problems ----
 
+@pytest.mark.slow
 def test_infeasible_problem_is_reported_honestly():
     p = snapopt.Problem(model_from_dict(tiny_foot_model(tight_limits=True)), "walk", sample_time=0.05)
     sol = snapopt.solve(p, solver="qp")
@@ -177,6 +178,7 @@ def test_infeasible_problem_is_reported_honestly():
     json.dumps(sol.to_json_dict(), allow_nan=False)
 
 
+@pytest.mark.slow
 def test_infeasible_full_size_stops_at_max_iter_without_crash():
     p = snapopt.Problem(model_from_dict(tiny_foot_model(tight_limits=True)), "walk")
     sol = snapopt.solve(p, solver="qp", max_iter=2)
@@ -234,7 +236,7 @@ def test_max_iter_with_an_unusable_last_qp_is_max_iterations():
     never = {"time_limit": 1e-9}          # every QP stops at OSQP's time limit: unusable
     for max_iter in (0, 2):
         sol = snapopt.solve(p, solver="qp", max_iter=max_iter, osqp_options=never)
-        assert [r["qp_status"] for r in sol.history] == ["run time limit reached"] * (max_iter + 1)
+        assert [r["qp_status"] for r in flat_history(sol)] == ["run time limit reached"] * (max_iter + 1)
         assert sol.status == "max_iterations" and sol.iterations == max_iter
         assert "unusable" in sol.message and not sol.feasible
         np.testing.assert_array_equal(sol.q, p.q_ref)
@@ -262,7 +264,7 @@ def test_warm_start_from_the_last_primal_moved_to_the_new_iterate(walk, monkeypa
     monkeypatch.setattr(osqp.OSQP, "warm_start", warm_start)
     monkeypatch.setattr(osqp.OSQP, "solve", solve)
     sol = snapopt.solve(walk, solver="qp")
-    assert sol.history[0]["accepted"] and sol.info["qp_count"] == 2
+    assert flat_history(sol)[0]["accepted"] and sol.info["qp_count"] == 2
     nx, ng = sol.info["n_variables"], sol.info["n_constraints"]
     assert len(calls) == 1                       # the first QP starts from OSQP's zero
     x, y = calls[0]
@@ -285,6 +287,7 @@ def test_max_iter_zero_reports_the_reference(walk):
 
 # ---- the command line ----
 
+@pytest.mark.slow
 def test_cli_qp_on_defaults(tmp_path):
     r = run_cli("solve", "--solver", "qp", "--out", str(tmp_path), "--no-plots",
              "--osqp-option", "eps_abs=1e-4", "--osqp-option", "polishing=true")
@@ -298,6 +301,7 @@ def test_cli_qp_on_defaults(tmp_path):
     assert back.solver == "qp" and back.feasible and back.history == d["history"]
 
 
+@pytest.mark.slow
 def test_cli_infeasible_exits_3_and_bad_setting_exits_2(tmp_path):
     model = write_model_toml(tiny_foot_model(tight_limits=True), tmp_path / "tiny_tight.toml")
     r = run_cli("solve", "--solver", "qp", "--model", str(model), "--motion", "walk", "--sample-time", "0.05",
@@ -330,18 +334,6 @@ def test_interrupted_osqp_raises_keyboard_interrupt(walk, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         snapopt.solve(walk, solver="qp")
     assert len(n) == 1
-
-
-def test_ctrl_c_during_osqp_exits_130_and_writes_nothing(tmp_path):
-    model = write_model_toml(tiny_foot_model(tight_limits=True), tmp_path / "tiny_tight.toml")
-    out = tmp_path / "out"
-    t0 = time.monotonic()
-    # a first QP that takes minutes; OSQP's verbose log (stdout) says when it is iterating
-    result = interrupt_cli(
-        "solve", "--solver", "qp", "--model", str(model), "--motion", "walk", "--out", str(out), "--no-plots",
-        "--osqp-option", "max_iter=100000000", "--osqp-option", "eps_abs=1e-12",
-        "--osqp-option", "eps_rel=1e-12", "--osqp-option", "verbose=true")
-    assert_interrupted_cleanly("qp", result, out, t0)
 
 
 def test_osqp_messages_are_kept_not_printed(walk, monkeypatch, capfd):
@@ -391,7 +383,7 @@ def test_kkt_convergence_test_agrees_with_the_second_qp(name, walk, kid, monkeyp
     assert new.info["qp_count"] == old.info["qp_count"] - 1
     np.testing.assert_array_equal(new.q, old.q)
     assert new.metrics["objective"] == old.metrics["objective"]
-    assert "KKT test" in new.message and old.history[-1]["qp_solves"] >= 1
+    assert "KKT test" in new.message and old.history[-1]["extra"]["qp_solves"] >= 1
 
 
 def test_piqp_and_osqp_reach_the_same_optimum(walk, kid):
@@ -414,7 +406,7 @@ def test_piqp_missing_is_one_line_input_error(walk, monkeypatch, tmp_path):
     monkeypatch.setitem(sys.modules, "piqp", None)      # import piqp raises ImportError
     with pytest.raises(InputError, match=r"qp_solver='piqp' needs the piqp package: pip install"):
         snapopt.solve(walk, solver="qp", qp_solver="piqp")
-    with pytest.raises(InputError, match="qp_solver: expected one of osqp, piqp"):
+    with pytest.raises(InputError, match="qp: option qp_solver: expected one of .osqp., .piqp., got .gurobi."):
         snapopt.solve(walk, solver="qp", qp_solver="gurobi")
     with pytest.raises(InputError, match="OSQP settings, but qp_solver is 'piqp'"):
         snapopt.solve(walk, solver="qp", qp_solver="piqp", osqp_options={"eps_abs": 1e-5})

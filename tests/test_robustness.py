@@ -19,8 +19,10 @@ import pytest
 import snapopt
 from snapopt import atomic
 from snapopt.cli import main
-from snapopt.solution import Solution
-from snapopt.solvers import registry
+from snapopt.callbacks import IterationRecord, report
+from snapopt.solution import judge
+from snapopt.solvers.base import SolverResult
+from support import stand_in
 
 DATA = Path(snapopt.__file__).parent / "data"
 FIGURES = ("zmp.png", "momentum.png", "convergence.png", "stick.png")
@@ -106,6 +108,7 @@ HARD = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", sorted(HARD))
 def test_hard_problem_ends_honestly(case, tmp_path, capsys):
     flag, text, infeasible = HARD[case]
@@ -144,14 +147,13 @@ def test_hard_problem_ends_honestly(case, tmp_path, capsys):
 
 
 def test_backend_that_returns_nan_ends_failed(tmp_path, monkeypatch, capsys):
-    def broken(problem, **options):
+    def broken(problem, options, callbacks):
         q = problem.q_ref.copy()
         q[5, 2] = np.nan
         q[7, 0] = np.inf
-        return Solution(problem=problem, solver="broken", q=q, status="converged", iterations=1,
-                        solve_time_s=0.0, history=[{"iteration": 0, "max_zmp_violation_m": math.inf,
-                                                    "max_momentum_violation": math.nan, "objective": 1.0}])
-    monkeypatch.setitem(registry._LOADED, "iterative", broken)
+        report(callbacks, IterationRecord(0, 1.0, math.inf, math.nan))
+        return SolverResult(q=q, status="converged", iterations=1, solve_time_s=0.0)
+    stand_in(monkeypatch, "iterative", broken)
     out = tmp_path / "out"
     assert main(["solve", "--out", str(out), "--no-plots"]) == 3
     capsys.readouterr()
@@ -166,7 +168,7 @@ def test_backend_that_returns_nan_ends_failed(tmp_path, monkeypatch, capsys):
 def test_converged_but_foot_would_leave_the_ground_is_failed(walk_problem):
     q = walk_problem.q_ref.copy()
     q[50, 0] += 1.0                      # a kink: a huge downward acceleration at sample 50
-    sol = Solution(problem=walk_problem, solver="fake", q=q, status="converged", iterations=1, solve_time_s=0.0)
+    sol = judge(walk_problem, SolverResult(q=q, status="converged", iterations=1, solve_time_s=0.0), solver="fake")
     assert sol.status == "failed" and not sol.feasible
     assert "F_z" in sol.message and "the stance foot would leave the ground" in sol.message
 
@@ -244,6 +246,7 @@ def test_atomic_write_keeps_permissions_and_content(tmp_path):
     assert (p.stat().st_mode & 0o777) == (0o666 & ~atomic._UMASK)
 
 
+@pytest.mark.slow
 def test_figure_write_failing_midway(tmp_path, monkeypatch, walk_iterative):
     """A figure that fails while being drawn leaves the earlier figure whole."""
     from matplotlib.figure import Figure
@@ -260,6 +263,7 @@ def test_figure_write_failing_midway(tmp_path, monkeypatch, walk_iterative):
     assert leftovers(tmp_path) == []
 
 
+@pytest.mark.slow
 def test_cli_failure_while_writing_keeps_earlier_run(tmp_path, monkeypatch, capsys):
     """An error after solution.json is written (while plotting) publishes nothing of this run."""
     out = tmp_path / "out"
@@ -281,12 +285,12 @@ def test_cli_failure_while_writing_keeps_earlier_run(tmp_path, monkeypatch, caps
 
 # ---------------------------------------------------------------- Ctrl-C
 
-def _interrupting(problem, **options):
+def _interrupting(problem, options, callbacks):
     raise KeyboardInterrupt
 
 
 def test_ctrl_c_during_solve(tmp_path, monkeypatch, capsys):
-    monkeypatch.setitem(registry._LOADED, "iterative", _interrupting)
+    stand_in(monkeypatch, "iterative", _interrupting)
     out = tmp_path / "new" / "out"
     assert main(["solve", "--out", str(out)]) == 130
     stdout, err = capsys.readouterr()
@@ -298,11 +302,12 @@ def test_ctrl_c_keeps_the_earlier_files(tmp_path, monkeypatch, capsys):
     out = tmp_path / "out"
     assert main(["solve", "--out", str(out), "--no-plots"]) == 0
     before = snapshot_files(out)
-    monkeypatch.setitem(registry._LOADED, "iterative", _interrupting)
+    stand_in(monkeypatch, "iterative", _interrupting)
     assert main(["solve", "--out", str(out)]) == 130
     assert snapshot_files(out) == before and leftovers(out) == []
 
 
+@pytest.mark.slow
 def test_ctrl_c_while_plotting(tmp_path, monkeypatch, capsys):
     """Ctrl-C after solution.json and a first figure are written: none of this run is published."""
     real, saved = snapopt.plot._save, []
@@ -322,19 +327,20 @@ def test_ctrl_c_while_plotting(tmp_path, monkeypatch, capsys):
 
 
 CHILD = textwrap.dedent("""
-    import sys, time
+    import dataclasses, sys, time
     import snapopt
 
-    def slow(problem, **options):
+    def slow(problem, options, callbacks):
         print("SOLVING", flush=True)
         time.sleep(60)
 
-    snapopt.register("iterative", slow)
+    snapopt.register("iterative", dataclasses.replace(snapopt.solvers.registry.get("iterative"), solve=slow))
     from snapopt.cli import main
     sys.exit(main(sys.argv[1:]))
 """)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(os.name != "posix", reason="SIGINT to a child process")
 def test_sigint_to_a_running_solve(tmp_path):
     out = tmp_path / "out"
@@ -360,6 +366,7 @@ def _cli(*args):
                             stderr=subprocess.PIPE, text=True, env={**os.environ, "MPLBACKEND": "Agg"})
 
 
+@pytest.mark.slow
 def test_two_runs_at_the_same_time_do_not_disturb_each_other(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     runs = [_cli("solve", "--out", str(a)), _cli("solve", "--model", "kid", "--out", str(b))]
@@ -375,6 +382,7 @@ def test_two_runs_at_the_same_time_do_not_disturb_each_other(tmp_path):
         assert sorted(p.name for p in folder.iterdir()) == sorted(("solution.json", "trajectory.csv") + FIGURES)
 
 
+@pytest.mark.slow
 def test_two_runs_into_the_same_folder_leave_whole_files(tmp_path):
     out = tmp_path / "same"
     runs = [_cli("solve", "--out", str(out), "--no-plots") for _ in range(2)]
@@ -386,6 +394,7 @@ def test_two_runs_into_the_same_folder_leave_whole_files(tmp_path):
     assert leftovers(out) == []
 
 
+@pytest.mark.slow
 def test_a_killed_runs_staging_folder_is_removed_by_the_next_run(tmp_path):
     """A run killed with SIGKILL leaves its staging folder; the next run into the same
     folder removes it, because its lock is free. A live run's folder (lock held), a folder
@@ -427,6 +436,7 @@ def test_the_command_imports_light_so_an_early_ctrl_c_is_caught():
     assert r.returncode == 0 and r.stdout.strip() == "[]", r.stdout + r.stderr
 
 
+@pytest.mark.slow
 def test_sigint_while_the_libraries_load(tmp_path):
     """SIGINT as soon as the command's entry point is imported (what the console script does
     before it calls main) lands while numpy/scipy load (or later): one line, exit 130. The

@@ -35,8 +35,10 @@ import numpy as np
 from . import physics
 from .errors import InputError
 from .problem import Problem
-from .solution import Solution
-from .solvers.registry import get_solver
+from .solution import Solution, judge
+from .solvers.base import SolverResult
+from .solvers.registry import get as get_backend
+from .solving import solve
 
 WINDOW_S = 0.6   # s: the window (the issue's prototype: 0.6 s kept the objective within 1 %)
 COMMIT_S = 0.1   # s: committed per solve, the real-time budget of one solve
@@ -152,6 +154,17 @@ class Segment:
     plan: np.ndarray | None = field(default=None, repr=False)
 
 
+@dataclass
+class WarmStart:
+    """What the NLP's ``warm_start`` takes from a previous answer: its problem, trajectory and
+    multipliers (``warm``: x, lam_x, lam_g, or None)."""
+
+    problem: Problem
+    q: np.ndarray
+    solver: str = "online-guess"
+    warm: dict | None = None
+
+
 class Planner:
     """A receding-horizon planner over ``problem``: windows of ``window`` s re-solved with
     backend ``solver`` every ``commit`` s (both rounded to whole samples of the grid).
@@ -168,7 +181,7 @@ class Planner:
                  commit: float = COMMIT_S, prepare: bool = True, warm: bool = True, **solver_options):
         self.problem = p = problem
         self.solver = solver
-        self.backend = get_solver(solver)
+        self.backend = get_backend(solver)
         self.solver_options = dict(solver_options)
         self.W, self.m = horizon_samples(p, window, commit)
         self.warm = bool(warm)
@@ -235,14 +248,13 @@ class Planner:
                 opts["warm_start"] = self._nlp_start(win, q0)
             elif self.solver in ("iterative", "qp"):
                 opts["q0"] = q0
-        return self.backend(win, **opts)
+        return solve(win, solver=self.solver, **opts)
 
-    def _nlp_start(self, win: Problem, q0: np.ndarray) -> Solution:
-        """A Solution of ``win`` at ``q0`` (the NLP starts at a previous Solution's q when the
-        reference is the same) carrying the last window's multipliers, shifted by the samples
+    def _nlp_start(self, win: Problem, q0: np.ndarray) -> "WarmStart":
+        """A previous answer of ``win`` at ``q0`` (the NLP starts at a previous Solution's q when
+        the reference is the same) carrying the last window's multipliers, shifted by the samples
         the window moved, zero where the new window has no counterpart."""
-        start = Solution(problem=win, solver="online-guess", q=q0, status="failed", iterations=0,
-                         solve_time_s=0.0)
+        start = WarmStart(problem=win, q=q0)
         last = self._last
         warm = getattr(last, "warm", None) if last is not None else None
         if warm is not None:
@@ -407,14 +419,15 @@ class Planner:
             "median_step_cpu_s": statistics.median([s.step_cpu_s for s in segs]) if segs else None,
             "max_step_cpu_s": max(s.step_cpu_s for s in segs) if segs else None,
             "perturbations": pushes}}
-        return Solution(problem=p, solver=f"online-{self.solver}", q=q,
-                        status="converged" if all_ok else "failed",
-                        iterations=sum(h["iterations"] for h in history),
-                        solve_time_s=float(sum(s.solve_time_s for s in segs)),
-                        build_time_s=self.prepare_time_s, history=history, info=info,
-                        message="; ".join(notes),
-                        options={"solver": self.solver, "window": self.window_s, "commit": self.commit_s,
-                                 **{k: v for k, v in self.solver_options.items() if k != "warm_start"}})
+        result = SolverResult(q=q, status="converged" if all_ok else "failed",
+                              iterations=sum(h["iterations"] for h in history),
+                              solve_time_s=float(sum(s.solve_time_s for s in segs)),
+                              build_time_s=self.prepare_time_s, history=history, info=info,
+                              message="; ".join(notes),
+                              options={"solver": self.solver, "window": self.window_s, "commit": self.commit_s,
+                                       **{k: v for k, v in self.solver_options.items()
+                                          if k not in ("warm_start", "q0")}})
+        return judge(p, result, f"online-{self.solver}")
 
 
 def check_perturbation(p: Problem, x, flag: str = "perturb") -> Perturbation:

@@ -65,7 +65,7 @@ def solve_point(study, point, solve=None) -> dict:
         rec.update(status="invalid", feasible=False, message=str(e), wall_time_s=time.perf_counter() - t0)
         return rec
     if solve is None:
-        from .solvers.registry import solve
+        from .solving import solve
     import warnings
     try:
         with warnings.catch_warnings():

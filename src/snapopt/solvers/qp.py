@@ -1,4 +1,4 @@
-"""Sequential quadratic programming with OSQP solving each step's QP (issue 4, ``--solver qp``).
+"""Sequential quadratic programming with OSQP solving each step's QP (``--solver qp``).
 
 The program is the NLP of :mod:`snapopt.formulation` (same variables, objective, constraints
 and bounds); every derivative comes from CasADi on its symbols, never from finite differences.
@@ -47,13 +47,15 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from .. import constraints as cons
+from ..callbacks import IterationRecord, report
 from ..errors import InputError, did_you_mean
 from ..evaluate import evaluate
 from ..formulation import NG_PER, Formulation
 from ..problem import Problem
-from ..solution import Solution
 from . import compiled
-from .cache import ShapeCache
+from .base import Backend, SolverResult, max_iter_option, option, recorded, start_option, starting_point, verbose_option
+from .cache import BuildCache
 from .stagemap import StageMap
 
 # ---- SQP constants (docs/backend-qp.md) ----
@@ -94,14 +96,13 @@ _OSQP_SETTINGS = {
     "adaptive_rho_fraction": (float, _POS), "check_termination": (int, _NONNEG),
     "check_dualgap": (bool, None), "scaled_termination": (bool, None), "time_limit": (float, _NONNEG),
 }
-_OPTIONS = ("max_iter", "osqp_options", "qp_solver", "verbose", "q0")
 QP_SOLVERS = ("osqp", "piqp")   # the inner QP solver: OSQP (the default), or PIQP (optional extra)
 
 # ---- built once per problem shape ----
-_CACHE_SIZE = 8
-_CACHE = ShapeCache(_CACHE_SIZE)   # shape_key -> _Built
-SETUP_COUNT = 0           # OSQP setups so far (the tests check: one per solve)
-BUILD_COUNT = 0           # CasADi builds so far (one per problem shape)
+CACHE_SIZE = 8
+# shape_key -> _Built; BUILDS.builds counts the CasADi builds, BUILDS.events["osqp_setups"]
+# the OSQP set-ups (one per solve)
+BUILDS = BuildCache(CACHE_SIZE)
 
 
 @dataclass
@@ -126,14 +127,13 @@ class _Built:
 
 
 def _build(problem: Problem) -> _Built:
-    global BUILD_COUNT
     t0 = time.perf_counter()
     F = Formulation(problem)
     x, p, f = F.x, F.p, F.f
     nx, ng = F.nx, NG_PER * (F.K - 1)
     # g, J, f and grad f from the per-sample derivatives (compiled to C when a compiler works,
     # compiled.py), mapped over the samples (stagemap.py), as in the nlp backend
-    stage_fns, report = compiled.stage_functions(problem, F.stage, NG_PER)
+    stage_fns, how = compiled.stage_functions(problem, F.stage, NG_PER)
     S = StageMap(F, stage_fns, NG_PER)
     Hu = ca.triu(ca.hessian(f, x)[0])
     if ca.depends_on(Hu, x):   # f is quadratic by construction (formulation.py)
@@ -158,17 +158,16 @@ def _build(problem: Problem) -> _Built:
     k = kind[lab.data.astype(np.int64) - 1]
     posS = np.empty(ng, dtype=np.int64)
     posS[-2 - k[k <= -2]] = np.flatnonzero(k <= -2)
-    BUILD_COUNT += 1
     P_indptr = np.concatenate([np.array(Hsp.colind(), dtype=np.int64), np.full(ng, Hsp.nnz(), dtype=np.int64)])
     return _Built(form=F, evalf=evalf, hess=hess, J_row=J_row, J_colind=J_colind,
                   P_indptr=P_indptr, P_indices=np.array(Hsp.row(), dtype=np.int64),
                   A_indptr=lab.indptr.astype(np.int64), A_indices=lab.indices.astype(np.int64),
                   A_const=np.where(k == -1, 1.0, 0.0), A_posJ=np.flatnonzero(k >= 0), A_srcJ=k[k >= 0],
-                  A_posS=posS, nx=nx, ng=ng, build_time_s=time.perf_counter() - t0, derivatives=report)
+                  A_posS=posS, nx=nx, ng=ng, build_time_s=time.perf_counter() - t0, derivatives=how)
 
 
 def _get_built(problem: Problem) -> tuple[_Built, bool]:
-    b, built, _ = _CACHE.get(problem, _build)
+    b, built, _ = BUILDS.get(problem, _build)
     return b, built
 
 
@@ -243,11 +242,9 @@ def _interrupted() -> None:
 
 # ---- options ----
 
-def _check_osqp_options(opts) -> dict:
+def _check_osqp_options(backend: str, opts) -> dict:
     if opts is None:
         return {}
-    if not isinstance(opts, dict):
-        raise InputError(f"qp: osqp_options: expected a table of OSQP settings, got {type(opts).__name__}")
     out = {}
     for k, v in opts.items():
         if k not in _OSQP_SETTINGS:
@@ -279,13 +276,17 @@ def _check_osqp_options(opts) -> dict:
     return out
 
 
-def _check_max_iter(v) -> int:
-    if v is None:
-        return MAX_ITER
-    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer, float, np.floating)) or \
-            not math.isfinite(float(v)) or float(v) != int(v) or int(v) < 0:
-        raise InputError(f"qp: max_iter: expected an integer >= 0, got {v!r}")
-    return int(v)
+@dataclass(frozen=True)
+class QPOptions:
+    """The SQP backend's options (docs/backend-qp.md)."""
+
+    max_iter: int = max_iter_option(MAX_ITER, "SQP iterations")
+    osqp_options: dict | None = option(None, "OSQP settings by name (eps_abs, polishing, ...)",
+                                       check=_check_osqp_options, flag="--osqp-option", metavar="KEY=VALUE")
+    qp_solver: str = option("osqp", "the inner QP solver: osqp (default) or piqp (pip install 'snapopt[piqp]')",
+                            choices=QP_SOLVERS, flag="--qp-solver")
+    q0: object = start_option()
+    verbose: bool = verbose_option()
 
 
 # ---- the solve ----
@@ -312,10 +313,11 @@ class _Evaluator:
 
 
 class _Point:
-    """What is evaluated at one iterate: g, J, f, grad f, the violations and the criteria."""
-    __slots__ = ("x", "g", "Jnz", "f", "grad", "v", "sigma", "viol", "zmp", "mom", "ankle", "finite")
+    """What is evaluated at one iterate: g, J, f, grad f, the violations and the criteria
+    (``blocks``: each constraint block's largest violation in the evaluator's units)."""
+    __slots__ = ("x", "g", "Jnz", "f", "grad", "v", "sigma", "viol", "blocks", "zmp", "mom", "ankle", "finite")
 
-    def __init__(self, ev: _Evaluator, x, lbg, ubg, ctx):
+    def __init__(self, ev: _Evaluator, x, lbg, ubg, problem):
         self.x = x
         self.g, self.Jnz, self.f, self.grad = ev(x)
         self.finite = bool(np.isfinite(self.f) and np.all(np.isfinite(self.g)))
@@ -324,21 +326,9 @@ class _Point:
         self.v = v_lo + v_hi
         self.sigma = np.where(v_hi > 0, -1.0, 1.0)
         self.viol = float(np.sum(self.v)) if self.finite else math.inf
-        self.zmp, self.mom, self.ankle = _criteria(self.g, ctx) if self.finite else (math.inf,) * 3
-
-
-def _criteria(g, ctx):
-    """The evaluator's three maxima from g: ZMP violation (m), momentum violation (band units),
-    swing-ankle error (m).  g per sample is [zmp_lo, zmp_hi, h/band, ankle_x mm, ankle_z mm, ...]
-    (formulation.py); the ZMP rows are F_z (zmp - lo)/(M g) and F_z (hi - zmp)/(M g), whose
-    sum is (hi - lo) F_z/(M g)."""
-    G = g.reshape(-1, ctx["ng_per"])
-    s = G[:, 0] + G[:, 1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        zv = np.where(s > 0, np.maximum(np.maximum(-G[:, 0], -G[:, 1]), 0.0) * ctx["width"] / s, np.inf)
-    mv = np.maximum(np.abs(G[:, 2]) - 1.0, 0.0) * ctx["band_n"]
-    av = np.hypot(G[:, 3], G[:, 4]) / 1000.0
-    return float(np.max(zv)), float(np.max(mv)), float(np.max(av))
+        self.blocks = cons.violations_from_g(problem, self.g) if self.finite else \
+            {b.name: math.inf for b in cons.G_BLOCKS}
+        self.zmp, self.mom, self.ankle = (self.blocks[n] for n in ("zmp", "momentum", "swing_ankle"))
 
 
 class _KKT:
@@ -399,18 +389,12 @@ def _lin_viol(gl, lbg, ubg, tol=0.0):
     return float(np.sum(np.maximum(lbg - gl - tol, 0.0)) + np.sum(np.maximum(gl - ubg - tol, 0.0)))
 
 
-def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, qp_solver="osqp", q0=None,
-          **unknown) -> Solution:
-    """SQP from the reference trajectory (or ``q0`` [K+1, n], e.g. a shifted previous plan), one QP
-    per step (OSQP, or PIQP with qp_solver="piqp"). Returns a Solution."""
-    if unknown:
-        first = sorted(unknown)[0]
-        raise InputError(f"qp: unknown option(s) {', '.join(sorted(unknown))}{did_you_mean(first, _OPTIONS)}; "
-                         f"options are {', '.join(_OPTIONS)}")
-    max_iter = _check_max_iter(max_iter)
-    user_osqp = _check_osqp_options(osqp_options)
-    if not isinstance(qp_solver, str) or qp_solver not in QP_SOLVERS:
-        raise InputError(f"qp: qp_solver: expected one of {', '.join(QP_SOLVERS)}, got {qp_solver!r}")
+def solve(problem: Problem, options: QPOptions, callbacks=()) -> SolverResult:
+    """SQP from the reference trajectory (or ``options.q0``, e.g. a shifted previous plan), one QP
+    per step (OSQP, or PIQP with qp_solver="piqp"); each iterate goes to ``callbacks``."""
+    max_iter = options.max_iter
+    user_osqp = dict(options.osqp_options or {})
+    qp_solver = options.qp_solver
     if qp_solver == "piqp":
         if user_osqp:
             raise InputError(f"qp: osqp_options: {', '.join(sorted(user_osqp))}: OSQP settings, but "
@@ -421,8 +405,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, qp_
     else:
         settings = dict(OSQP_DEFAULTS)
         settings.update(user_osqp)
-    verbose = bool(verbose)
-    global SETUP_COUNT
+    verbose = options.verbose
 
     p = problem
     b, built = _get_built(p)
@@ -437,8 +420,6 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, qp_
     lbg = np.where(lbg <= -BIG, -np.inf, lbg)
     ubg = np.where(ubg >= BIG, np.inf, ubg)
     lbx, ubx = F.bounds_x(p)      # the problem's per-sample joint bounds (fixed samples: equal)
-    ctx = {"ng_per": F.ng_per, "band_n": p.band_n,
-           "width": np.asarray(p.zmp_upper[1:-1] - p.zmp_lower[1:-1], float)}
     J = sp.csc_matrix((np.zeros(len(b.J_row)), b.J_row, b.J_colind), shape=(ng, nx))
     Hdata = np.asarray(b.hess(pp)).ravel()
     P = sp.csc_matrix((Hdata, b.P_indices, b.P_indptr), shape=(nx + ng, nx + ng))
@@ -448,9 +429,8 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, qp_
     m = 2 * ng + nx
 
     def feasible(pt, factor=1.0):
-        """Every criterion within ``factor`` times the evaluator's tolerance."""
-        return (pt.zmp <= factor * problem.zmp_tol and pt.mom <= factor * problem.momentum_tol
-                and pt.ankle <= factor * problem.ankle_tol)
+        """Every block of g within ``factor`` times the evaluator's tolerance."""
+        return cons.verdict(problem, pt.blocks, factor, names=pt.blocks)
 
     def bounds(pt, delta, g=None):
         g = pt.g if g is None else g
@@ -473,11 +453,8 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, qp_
     def qvec(pt, mu):
         return np.concatenate([pt.grad, np.full(ng, mu)])
 
-    if q0 is not None:
-        q0 = np.asarray(q0, float)
-        if q0.shape != p.q_ref.shape or not np.all(np.isfinite(q0)):
-            raise InputError(f"qp: q0: expected [{p.K + 1}, {p.n}] finite angles, got shape {q0.shape}")
-    cur = _Point(ev, np.clip(F.x_of(p.q_ref if q0 is None else q0), lbx, ubx), lbg, ubg, ctx)
+    q0 = starting_point(p, options.q0, "qp")
+    cur = _Point(ev, np.clip(F.x_of(q0), lbx, ubx), lbg, ubg, p)
     J.data = cur.Jnz
     kkt.J = J          # its pattern
     mu, delta = MU0, DELTA0
@@ -492,7 +469,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, qp_
     except (ValueError, TypeError, osqp.OSQPException) as e:   # a setting OSQP refuses
         raise InputError(f"qp: osqp_options: OSQP rejected the settings "
                          f"{', '.join(f'{k}={v!r}' for k, v in user_osqp.items()) or '(defaults)'}: {e}") from None
-    SETUP_COUNT += 1
+    BUILDS.count("osqp_setups")
     counts = {"qp": 0, "osqp": 0, "unpolished": 0, "setups": 1}
     eps = [settings["eps_abs"], settings["eps_rel"]]
     # The next QP's starting point: the last usable QP's primal z = [d; s], moved to the
@@ -567,8 +544,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, qp_
             bad_qps += 1
             rec.update(accepted=False, step_inf_rad=0.0)
             history.append(rec)
-            if verbose:
-                _print(rec)
+            _emit(callbacks, rec)
             if bad_qps >= FAILED_QP_LIMIT:
                 status = "failed"
                 message = f"{bad_qps} unusable QPs in a row (last OSQP status {qst!r})"
@@ -600,8 +576,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, qp_
         if feasible(cur) and small and evaluate(p, F.q_of(cur.x, p))["feasible"]:
             rec["accepted"] = False
             history.append(rec)
-            if verbose:
-                _print(rec)
+            _emit(callbacks, rec)
             status = "converged"
             message = f"violations within tolerance, step {step:.2e} rad"
             break
@@ -609,8 +584,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, qp_
                 (not tr_active or delta >= DELTA_MAX):
             rec["accepted"] = False
             history.append(rec)
-            if verbose:
-                _print(rec)
+            _emit(callbacks, rec)
             status = "infeasible"
             message = (f"at the largest penalty the linearised constraints admit no reduction of the "
                        f"l1 violation {cur.viol:.4g} (best {lv:.4g}, trust radius {delta:g} rad): "
@@ -619,13 +593,12 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, qp_
         if it >= max_iter:
             rec["accepted"] = False
             history.append(rec)
-            if verbose:
-                _print(rec)
+            _emit(callbacks, rec)
             message = f"{max_iter} iterations"
             break
         # --- trial point, merit test, second-order correction ---
         phi0 = cur.f + mu * cur.viol
-        trial = _Point(ev, np.clip(cur.x + d, lbx, ubx), lbg, ubg, ctx)
+        trial = _Point(ev, np.clip(cur.x + d, lbx, ubx), lbg, ubg, p)
         ared = phi0 - (trial.f + mu * trial.viol) if trial.finite else -math.inf
         accepted = ared > 0 and ared >= ETA * pred
         soc = False
@@ -637,7 +610,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, qp_
             rec["osqp_iterations"] += qit3
             rec["qp_solves"] += 1
             if d3 is not None:
-                t2 = _Point(ev, np.clip(cur.x + d3, lbx, ubx), lbg, ubg, ctx)
+                t2 = _Point(ev, np.clip(cur.x + d3, lbx, ubx), lbg, ubg, p)
                 a2 = phi0 - (t2.f + mu * t2.viol) if t2.finite else -math.inf
                 if a2 > 0 and a2 >= ETA * pred:
                     trial, ared, accepted, soc = t2, a2, True, True
@@ -648,8 +621,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, qp_
                    merit_trial=float(phi0 - ared) if np.isfinite(ared) else None,
                    actual_decrease=float(ared) if np.isfinite(ared) else None, ratio=float(ratio))
         history.append(rec)
-        if verbose:
-            _print(rec)
+        _emit(callbacks, rec)
         if saturated and mu < MU_MAX:
             mu = min(MU_FACTOR * mu, MU_MAX)
         if accepted:
@@ -665,6 +637,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, qp_
                                     "merit": cur.f + mu * cur.viol, "trust_radius": delta,
                                     "qp_status": "not solved", "qp_solves": 0, "osqp_iterations": 0,
                                     "accepted": False})
+                    _emit(callbacks, history[-1])
                     status = "infeasible"
                     message = (f"stalled at the largest penalty: {STALL_WINDOW} accepted steps removed "
                                f"{100 * (1 - stall[-1] / stall[-1 - STALL_WINDOW]):.2g} % of the l1 violation "
@@ -690,8 +663,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, qp_
                                 "merit": cur.f + mu * cur.viol, "trust_radius": delta,
                                 "qp_status": "not solved (KKT test)", "qp_solves": 0, "osqp_iterations": 0,
                                 "accepted": False, "kkt_step_estimate_rad": est})
-                if verbose:
-                    _print(history[-1])
+                _emit(callbacks, history[-1])
                 status = "converged"
                 message = (f"violations within tolerance; KKT test at the last step's multipliers: "
                            f"next step estimated {est:.2e} rad")
@@ -715,16 +687,22 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, qp_
             "penalty": mu, "trust_radius": delta, "n_variables": nx, "n_constraints": ng,
             "osqp_settings": dict(settings), "osqp_messages": list(messages),
             "derivatives": b.derivatives.get("mode", "sx"), "qp_solver": qp_solver}
-    return Solution(problem=p, solver="qp", q=q, status=status, iterations=it, solve_time_s=elapsed,
-                    build_time_s=build_time, history=history, info=info, message=message,
-                    options={"max_iter": max_iter, "osqp_options": dict(user_osqp), "qp_solver": qp_solver,
-                             "verbose": verbose})
+    return SolverResult(q=q, status=status, iterations=it, solve_time_s=elapsed, build_time_s=build_time,
+                        info=info, message=message,
+                        options=recorded({"max_iter": max_iter, "osqp_options": dict(user_osqp),
+                                          "qp_solver": qp_solver, "q0": options.q0, "verbose": verbose}))
 
 
-def _print(rec):
-    print(f"qp {rec['iteration']:3d}: zmp {rec['max_zmp_violation_m'] * 1000:9.4f} mm  mom "
-          f"{rec['max_momentum_violation']:.2e}  f {rec['objective']:.6g}  merit {rec['merit']:.6g}  "
-          f"mu {rec['penalty']:.1e}  Delta {rec['trust_radius']:.1e}  "
-          f"step {rec.get('step_inf_rad', 0):.2e}  {'acc' if rec.get('accepted') else 'rej'}"
-          f"{' soc' if rec.get('second_order_correction') else ''}  {rec['qp_status']} "
-          f"({rec['qp_solves']} QP, {rec['osqp_iterations']} it)", file=sys.stderr)
+_COMMON = ("iteration", "objective", "max_zmp_violation_m", "max_momentum_violation")
+
+
+def _emit(callbacks, rec: dict) -> None:
+    """One SQP iteration's row as an IterationRecord (the SQP's own figures under ``extra``)."""
+    report(callbacks, IterationRecord(rec["iteration"], rec["objective"], rec["max_zmp_violation_m"],
+                                      rec["max_momentum_violation"],
+                                      {k: v for k, v in rec.items() if k not in _COMMON}))
+
+
+BACKEND = Backend(name="qp", options=QPOptions, solve=solve, builds=BUILDS,
+                  goals={"solve_s": 0.040, "scaling_p": 1.2, "family_success": 1.0},
+                  summary="sequential QP (OSQP) with an l1 merit and a trust region; derivatives built once per shape")
