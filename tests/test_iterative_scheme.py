@@ -55,46 +55,32 @@ def test_momentum_rows_are_the_exact_linearisation(walk_problem):
     np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12)
 
 
-def _rows_dense(p, k, blocks, offsets):
-    A = np.zeros((len(k), p.K + 1, p.n))
-    for j, off in enumerate(offsets):
-        A[np.arange(len(k)), k + off] = blocks[:, j]
-    return A
-
-
-@pytest.mark.parametrize("which", ["zmp", "momentum"])
-def test_joint_step_rows_match_finite_differences(walk_problem, which):
-    """The joint step's linearised ZMP-moment and momentum rows against central differences."""
+@pytest.mark.parametrize("which", ["-M_y", "F_z", "h"])
+def test_joint_step_linearisations_match_finite_differences(walk_problem, which):
+    """The joint step's linearised -M_y, F_z (k = 1..K-1) and h_C,y (k = 0..K-1) against
+    central differences of the physics along a random joint direction."""
     p = walk_problem
     q = p.q_ref
     x, z = physics.mass_positions(p.kin, q)
     Jx, Jz = physics.jacobians(p.kin, q, p.kin.B)
-    if which == "zmp":
-        k, blocks, _ = joint_step._zmp_rows(p, x, z, Jx, Jz, 0.8, 1e-3)
-        offsets = (-1, 0, 1)
-    else:
-        k, blocks, _ = joint_step._momentum_rows(p, x, z, Jx, Jz, 0.8, 0.05)
-        offsets = (0, 1)
-    assert len(k) > 5
-    A = _rows_dense(p, k, blocks, offsets)
     d = np.random.default_rng(3).normal(size=q.shape)
     d[[0, -1]] = 0.0
-    eps = 1e-6
+    if which == "h":
+        B = joint_step.momentum_linearisation(p, x, z, Jx, Jz)[1]
+    else:
+        B = joint_step.zmp_linearisation(p, x, z, Jx, Jz)[2 if which == "-M_y" else 3]
+    lin = joint_step._apply(B, d, 0)
 
     def value(qq):
         xx, zz = physics.mass_positions(p.kin, qq)
-        if which == "momentum":
-            return _h_all(p, xx, zz)[k]
+        if which == "h":
+            return _h_all(p, xx, zz)
         Fz, mMy = physics.zmp_moment(xx[:-2], xx[1:-1], xx[2:], zz[:-2], zz[1:-1], zz[2:], p.w, p.dt)
-        Fz, mMy = Fz[k - 1, 0], mMy[k - 1, 0]
-        bound = np.where(_r0 > 0, p.zmp_upper[k] - 1e-3, p.zmp_lower[k] + 1e-3)
-        return mMy - bound * Fz
+        return (mMy if which == "-M_y" else Fz)[:, 0]
 
-    if which == "zmp":
-        Fz, mMy = physics.zmp_moment(x[:-2], x[1:-1], x[2:], z[:-2], z[1:-1], z[2:], p.w, p.dt)
-        _r0 = mMy[k - 1, 0] - (p.zmp_upper[k] - 1e-3) * Fz[k - 1, 0]
+    eps = 1e-6
     fd = (value(q + eps * d) - value(q - eps * d)) / (2 * eps)
-    lin = np.einsum("rkn,kn->r", A, d)
+    assert np.max(np.abs(fd)) > 0
     np.testing.assert_allclose(lin, fd, rtol=1e-5, atol=1e-6 * np.max(np.abs(fd)))
 
 

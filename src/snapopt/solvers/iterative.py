@@ -247,6 +247,12 @@ def _score(p: Problem, zv, hv) -> float:
             + float(hv.max()) / max(p.band_n, 1e-12))
 
 
+def _merit(p: Problem, zv, hv) -> float:
+    """The backtracking's merit: the summed violations, per foot length and per band width."""
+    return (float(zv.sum()) / max(p.model.toe + p.model.heel, 1e-9)
+            + float(hv.sum()) / max(p.band_n, 1e-12))
+
+
 def _backtrack(p: Problem, q, step, score, tries: int):
     """q + t step (t = 1, 1/2, ..., 2^-tries, limits clipped), the first t whose violation
     score is below ``score``; the smallest t if none is. The step is a linearisation: far
@@ -260,7 +266,7 @@ def _backtrack(p: Problem, q, step, score, tries: int):
             break
         x, z = physics.mass_positions(p.kin, q1)
         zv, hv = _violations(p, x, z)[:2]
-        if _score(p, zv, hv) < score:
+        if _merit(p, zv, hv) < score:
             break
         t *= 0.5
     return q1
@@ -378,7 +384,7 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
             if bad:
                 status, message = "failed", f"joint-space step exploded at iteration {it} ({bad})"
                 break
-            q1 = _backtrack(p, q, step, score, o["backtrack"])
+            q1 = _backtrack(p, q, step, _merit(p, zv, hv), o["backtrack"])
         else:
             # balance adaptation (eqs. 12-24)
             dx = _balance_dx(p, x, z, Fz, mMy, alpha, o["zmp_margin"])

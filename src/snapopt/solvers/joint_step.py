@@ -4,11 +4,11 @@ The paper's step (``step="mass"``) asks each point mass for a delta x (eqs. 23, 
 then maps it to the joints with theta += J^dagger delta x (eqs. 24, 41). This step goes
 straight to the joints: per iteration it solves
 
-    min_dtheta  dtheta^T H dtheta   s.t.   A_zmp dtheta = -alpha r,   A_h dtheta = alpha gap,
+    min_dtheta  dtheta^T H dtheta   s.t.   A_zmp dtheta = t_zmp,   A_h dtheta = t_h,
                                             A_ankle dtheta = e_ankle,  frozen joints at their limits,
 
 with H the Hessian of the reported objective, sum_k ||W dtheta^k||^2 + lambda sum_k
-||D2 dtheta^k / dt^2||^2 (its own metric), and only the rows that are violated now:
+||D2 dtheta^k / dt^2||^2 (its own metric), on the rows that are violated now:
 
 - ZMP rows (eqs. 4-6 in moment form): r^k = -M_y^k - c F_z^k where -M_y^k leaves
   [M_b1, M_b2] = [(lo + margin) F_z, (hi - margin) F_z] (eqs. 15-16), c the crossed bound;
@@ -17,13 +17,17 @@ with H the Hessian of the reported objective, sum_k ||W dtheta^k||^2 + lambda su
   included, see iterative._momentum_dx_smooth), asked to move by alpha (+-b' - h);
 - the swing-ankle task on every interior sample (its drift corrected too).
 
+The rows inside their bounds are free, but a step must not push them out: after each
+solve, the free rows that the linearised step would take across a bound are added, held
+at that bound, and the joints that would leave their limits are frozen there; then the
+system is solved again (at most MAX_ROUNDS solves; a round whose step grows more than
+GROWTH times, a sign that the rows cannot all be held, is dropped for the previous one).
+
 Both criteria are linearised through the positions: d/dtheta = sum_i d/dx_i J_x,i +
-d/dz_i J_z,i, with J from physics.jacobians (computed once per step). The KKT system is
-one banded solve (scipy.linalg.solve_banded): every unknown and every row belongs to a
-sample, and ordered by sample the KKT matrix has a half-bandwidth of about 2(n + 4) + n
-whatever K is (a general sparse LU, SuperLU, was 5-10x slower on it at K = 100). A joint
-that would leave its limits is frozen at the limit and the system solved again (at most
-three times).
+d/dz_i J_z,i, with J from physics.jacobians (computed once per step). Every unknown and
+every row belongs to a sample; ordered by sample the KKT matrix is banded (half-bandwidth
+about 2(n + 4) + n whatever K is) and is solved with scipy.linalg.solve_banded (a general
+sparse LU, SuperLU, was 5-10x slower on it at K = 100).
 """
 from __future__ import annotations
 
@@ -35,7 +39,8 @@ from .. import physics
 from ..problem import Problem
 
 REG = 1e-10      # the KKT's (2,2) block: keeps it regular if frozen joints cost the ankle rank
-MAX_FREEZE = 3   # solves with newly frozen joints
+MAX_ROUNDS = 5   # solves per step: rows added or joints frozen after each
+GROWTH = 3.0     # a round whose step is this many times larger than the last is rejected
 
 
 def objective_metric(p: Problem) -> sp.coo_matrix:
@@ -48,52 +53,51 @@ def objective_metric(p: Problem) -> sp.coo_matrix:
     return H.tocsr().tocoo()   # each entry once
 
 
-def _zmp_rows(p: Problem, x, z, Jx, Jz, alpha, margin):
-    """Active ZMP rows: (sample k, d r^k / d theta^{k-1,k,k+1} [3, n], target) for r outside the bounds."""
+def _pair(d_x, d_z, Jx, Jz):
+    """sum_i d/dx_i J_x,i + d/dz_i J_z,i per row: [R, n] from [R, N] and [R, N, n]."""
+    return np.einsum("ri,rij->rj", d_x, Jx) + np.einsum("ri,rij->rj", d_z, Jz)
+
+
+def zmp_linearisation(p: Problem, x, z, Jx, Jz):
+    """-M_y^k and F_z^k (eqs. 12, 2 with the central differences of eq. 19) on k = 1..K-1,
+    and their derivatives with respect to theta^{k-1}, theta^k, theta^{k+1}: [K-1, 3, n] each."""
     w, dt = p.w, p.dt
     xi, zi = x[1:-1], z[1:-1]
     ax = (x[2:] - 2 * xi + x[:-2]) / dt**2
     az = (z[2:] - 2 * zi + z[:-2]) / dt**2
     Fz = (az + physics.G) @ w
     mMy = ((az + physics.G) * xi - ax * zi) @ w
-    lo = (p.zmp_lower[1:-1] + margin) * Fz
-    hi = (p.zmp_upper[1:-1] - margin) * Fz
-    c = np.where(mMy > hi, p.zmp_upper[1:-1] - margin, p.zmp_lower[1:-1] + margin)
-    act = np.flatnonzero((mMy > hi) | (mMy < lo))
-    c = c[act][:, None]
-    xi, zi, ax, az = xi[act], zi[act], ax[act], az[act]
-    k = act + 1
-    # d r / d x, d z at k (centre) and k +- 1 (sides); r = -M_y - c F_z
-    dxc = w * (az + physics.G + 2 * zi / dt**2)
-    dxs = -w * zi / dt**2
-    dzc = w * (-2 * xi / dt**2 - ax + 2 * c / dt**2)
-    dzs = w * (xi - c) / dt**2
-    blocks = np.stack([np.einsum("ri,rij->rj", dxs, Jx[k - 1]) + np.einsum("ri,rij->rj", dzs, Jz[k - 1]),
-                       np.einsum("ri,rij->rj", dxc, Jx[k]) + np.einsum("ri,rij->rj", dzc, Jz[k]),
-                       np.einsum("ri,rij->rj", dxs, Jx[k + 1]) + np.einsum("ri,rij->rj", dzs, Jz[k + 1])], axis=1)
-    r = mMy[act] - c[:, 0] * Fz[act]
-    return k, blocks, -alpha * r
+    # -M_y = sum m((zdd + g) x - xdd z): d/dx at k, k+-1; d/dz at k, k+-1
+    dxc, dxs = w * (az + physics.G + 2 * zi / dt**2), -w * zi / dt**2
+    dzc, dzs = w * (-2 * xi / dt**2 - ax), w * xi / dt**2
+    zero = np.zeros_like(xi)
+    fzc, fzs = np.broadcast_to(-2 * w / dt**2, xi.shape), np.broadcast_to(w / dt**2, xi.shape)
+    B_My = np.stack([_pair(dxs, dzs, Jx[:-2], Jz[:-2]), _pair(dxc, dzc, Jx[1:-1], Jz[1:-1]),
+                     _pair(dxs, dzs, Jx[2:], Jz[2:])], axis=1)
+    B_Fz = np.stack([_pair(zero, fzs, Jx[:-2], Jz[:-2]), _pair(zero, fzc, Jx[1:-1], Jz[1:-1]),
+                     _pair(zero, fzs, Jx[2:], Jz[2:])], axis=1)
+    return mMy, Fz, B_My, B_Fz
 
 
-def _momentum_rows(p: Problem, x, z, Jx, Jz, alpha, margin):
-    """Active momentum rows: (k, d h^k / d theta^{k,k+1} [2, n], target), k = 0..K-1, |h^k| > b'."""
+def momentum_linearisation(p: Problem, x, z, Jx, Jz):
+    """h_C,y^k for k = 0..K-1 (forward differences, eq. 37) and its derivatives with respect
+    to theta^k, theta^{k+1}: [K, 2, n]. With xi = x - x_C, zeta = z - z_C:
+    dh/dx^k = -m zeta^{k+1}/dt, dh/dx^{k+1} = m zeta^k/dt, dh/dz^k = m xi^{k+1}/dt,
+    dh/dz^{k+1} = -m xi^k/dt (the CM terms cancel since sum_i m_i xi_i = 0)."""
     w, dt = p.w, p.dt
     M = w.sum()
-    xc, zc = (x @ w) / M, (z @ w) / M
-    xi, zeta = x - xc[:, None], z - zc[:, None]
-    h = physics.cm_momentum(x[:-1], x[1:], z[:-1], z[1:], w, dt)[:, 0]   # h^0..h^{K-1}
-    b = p.band * (1 - margin)
-    gap = np.where(h > b, b - h, np.where(h < -b, -b - h, 0.0)) * alpha
-    act = np.flatnonzero(gap)
-    k = act
-    z0, z1, x0, x1 = zeta[k], zeta[k + 1], xi[k], xi[k + 1]
-    dx0 = -w * z1 / dt          # = -m (zeta^k/dt + (zeta^{k+1} - zeta^k)/dt)
-    dx1 = w * z0 / dt
-    dz0 = w * x1 / dt           # = m ((xi^{k+1} - xi^k)/dt + xi^k/dt)
-    dz1 = -w * x0 / dt
-    blocks = np.stack([np.einsum("ri,rij->rj", dx0, Jx[k]) + np.einsum("ri,rij->rj", dz0, Jz[k]),
-                       np.einsum("ri,rij->rj", dx1, Jx[k + 1]) + np.einsum("ri,rij->rj", dz1, Jz[k + 1])], axis=1)
-    return k, blocks, gap[act]
+    xi = x - ((x @ w) / M)[:, None]
+    zeta = z - ((z @ w) / M)[:, None]
+    h = physics.cm_momentum(x[:-1], x[1:], z[:-1], z[1:], w, dt)[:, 0]
+    B_h = np.stack([_pair(-w * zeta[1:] / dt, w * xi[1:] / dt, Jx[:-1], Jz[:-1]),
+                    _pair(w * zeta[:-1] / dt, -w * xi[:-1] / dt, Jx[1:], Jz[1:])], axis=1)
+    return h, B_h
+
+
+def _apply(B, d, first):
+    """B [R, J, n] times the step d [K+1, n]: row r takes d[first + r + j] for block j."""
+    R, J = B.shape[:2]
+    return sum(np.einsum("rn,rn->r", B[:, j], d[first + j:first + j + R]) for j in range(J))
 
 
 def _solve_by_sample(r, c, v, key, rhs):
@@ -113,65 +117,90 @@ def _solve_by_sample(r, c, v, key, rhs):
 def joint_space_step(p: Problem, q, alpha: float, zmp_margin: float, momentum_margin: float, H=None):
     """delta theta [K-1, n] of one projection (module docstring); ``H`` from objective_metric if cached."""
     K, n = p.K, p.n
-    m = K - 1
+    m, nv = K - 1, (K - 1) * n
     x, z = physics.mass_positions(p.kin, q)
     Jx, Jz = physics.jacobians(p.kin, q, p.kin.B)                  # [K+1, N, n], once per step
-    rows, cols, vals, rhs, keys = [], [], [], [], []
-    nrow = 0
-
-    def add(ks, offsets, blocks, target):
-        """Rows whose block j sits at sample ks + offsets[j]; fixed end samples dropped."""
-        nonlocal nrow
-        r = nrow + np.arange(len(ks))
-        keys.append(ks + 0.5 * (offsets[0] + offsets[-1]) + 0.25)   # ordered after the angles of ks
-        for j, off in enumerate(offsets):
-            s = ks + off
-            keep = (s >= 1) & (s <= K - 1)
-            rr = np.repeat(r[keep], n)
-            cc = ((s[keep] - 1)[:, None] * n + np.arange(n)[None, :]).ravel()
-            rows.append(rr), cols.append(cc), vals.append(blocks[keep, j].ravel())
-        rhs.append(target)
-        nrow += len(ks)
-
-    k, bl, t = _zmp_rows(p, x, z, Jx, Jz, alpha, zmp_margin)
-    add(k, (-1, 0, 1), bl, t)
-    k, bl, t = _momentum_rows(p, x, z, Jx, Jz, alpha, momentum_margin)
-    add(k, (0, 1), bl, t)
+    mMy, Fz, B_My, B_Fz = zmp_linearisation(p, x, z, Jx, Jz)       # rows k = 1..K-1
+    h, B_h = momentum_linearisation(p, x, z, Jx, Jz)                # rows k = 0..K-1
+    lo_c, hi_c = p.zmp_lower[1:-1] + zmp_margin, p.zmp_upper[1:-1] - zmp_margin
+    band = p.band * (1 - momentum_margin)
+    # which bound a row is held at (+1 upper, -1 lower, 0 free) and its target change:
+    # violated rows move by alpha times their excess (eqs. 18, 36); rows that the step would
+    # push across a bound are added (below) and held at it
+    zs = np.where(mMy > hi_c * Fz, 1, np.where(mMy < lo_c * Fz, -1, 0))
+    hs = np.where(h > band, 1, np.where(h < -band, -1, 0))
+    zt = -alpha * (mMy - np.where(zs > 0, hi_c, lo_c) * Fz)
+    ht = alpha * (hs * band - h)
     Ja = physics.ankle_jacobian(p.kin, q[1:-1])                     # [K-1, 2, n]
     ax, az = physics.ankle_position(p.kin, q[1:-1])
     ea = p.ankle_ref[1:-1] - np.hstack([ax, az])
-    ks = np.arange(1, K)
-    add(ks, (0,), Ja[:, 0][:, None, :], ea[:, 0])
-    add(ks, (0,), Ja[:, 1][:, None, :], ea[:, 1])
-    ar, ac, av = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
-    b = np.concatenate(rhs)
-    row_key = np.concatenate(keys)
-    var_key = np.repeat(np.arange(1, K), n).astype(float)
     H = objective_metric(p) if H is None else H
     qi = q[1:-1].ravel()
-    nv = m * n
     lo, hi = np.tile(p.limits[:, 0], m), np.tile(p.limits[:, 1], m)
     frozen = np.zeros(nv, bool)
     target = np.zeros(nv)
-    for _ in range(MAX_FREEZE + 1):
-        f = np.flatnonzero(frozen)
-        fr = nrow + np.arange(len(f))            # rows dtheta_f = target_f
-        nc = nrow + len(f)
-        cr = np.concatenate([ar, fr]) + nv       # constraint rows, after the angles
-        cc = np.concatenate([ac, f])
-        cv = np.concatenate([av, np.ones(len(f))])
-        diag = nv + np.arange(nc)
+    var_key = np.repeat(np.arange(1, K), n).astype(float)
+    d = np.zeros((K + 1, n))
+    prev = None
+    for _ in range(MAX_ROUNDS):
+        rows, cols, vals, rhs, keys = [], [], [], [], []
+        nrow = 0
+
+        def add(ks, offsets, blocks, tgt):
+            """Rows whose block j sits at sample ks + offsets[j]; the fixed end samples dropped."""
+            nonlocal nrow
+            r = nrow + np.arange(len(ks))
+            keys.append(ks + 0.5 * (offsets[0] + offsets[-1]) + 0.25)   # after the angles of ks
+            for j, off in enumerate(offsets):
+                s = ks + off
+                keep = (s >= 1) & (s <= K - 1)
+                rows.append(np.repeat(r[keep], n))
+                cols.append(((s[keep] - 1)[:, None] * n + np.arange(n)[None, :]).ravel())
+                vals.append(blocks[keep, j].ravel())
+            rhs.append(tgt)
+            nrow += len(ks)
+
+        a = np.flatnonzero(zs)
+        c_ = np.where(zs[a] > 0, hi_c[a], lo_c[a])[:, None, None]
+        add(a + 1, (-1, 0, 1), B_My[a] - c_ * B_Fz[a], zt[a])       # r = -M_y - c F_z
+        a = np.flatnonzero(hs)
+        add(a, (0, 1), B_h[a], ht[a])
+        ks = np.arange(1, K)
+        add(ks, (0,), Ja[:, 0][:, None, :], ea[:, 0])
+        add(ks, (0,), Ja[:, 1][:, None, :], ea[:, 1])
+        f = np.flatnonzero(frozen)                                 # frozen joints: dtheta_f = target_f
+        add(f // n + 1, (0,), np.zeros((len(f), 1, n)), target[f])
+        ar, ac, av = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+        ar[len(ar) - len(f) * n:] = -1                             # their zero blocks dropped ...
+        keep = ar >= 0
+        ar = np.concatenate([ar[keep], nrow - len(f) + np.arange(len(f))])   # ... for one 1 each
+        ac = np.concatenate([ac[keep], f])
+        av = np.concatenate([av[keep], np.ones(len(f))])
+        diag = nv + np.arange(nrow)
         # [H C^T; C -REG I]
-        r = np.concatenate([H.row, cr, cc, diag])
-        c = np.concatenate([H.col, cc, cr, diag])
-        v = np.concatenate([H.data, cv, cv, np.full(nc, -REG)])
-        sol = _solve_by_sample(r, c, v, np.concatenate([var_key, row_key, var_key[f] + 0.25]),
-                               np.concatenate([np.zeros(nv), b, target[f]]))
-        step = sol[:nv]
+        r = np.concatenate([H.row, ar + nv, ac, diag])
+        c = np.concatenate([H.col, ac, ar + nv, diag])
+        v = np.concatenate([H.data, av, av, np.full(nrow, -REG)])
+        sol = _solve_by_sample(r, c, v, np.concatenate([var_key, np.concatenate(keys)]),
+                               np.concatenate([np.zeros(nv), np.concatenate(rhs)]))
+        if prev is not None and not np.max(np.abs(sol[:nv])) <= GROWTH * max(np.max(np.abs(prev)), 1e-12):
+            return prev.reshape(m, n)        # the rows added cannot all be held: keep the last step
+        step = prev = sol[:nv]
+        d[1:-1] = step.reshape(m, n)
         new = qi + step
         over = ((new > hi) | (new < lo)) & ~frozen
-        if not over.any():
+        mMy_p, Fz_p = mMy + _apply(B_My, d, 0), Fz + _apply(B_Fz, d, 0)
+        h_p = h + _apply(B_h, d, 0)
+        z_up = (zs == 0) & (mMy_p > hi_c * Fz_p)
+        z_dn = (zs == 0) & (mMy_p < lo_c * Fz_p)
+        h_up = (hs == 0) & (h_p > band)
+        h_dn = (hs == 0) & (h_p < -band)
+        if not (over.any() or z_up.any() or z_dn.any() or h_up.any() or h_dn.any()):
             break
         frozen |= over
         target = np.clip(new, lo, hi) - qi
+        zs = np.where(z_up, 1, np.where(z_dn, -1, zs))
+        zt = np.where(z_up | z_dn, -(mMy - np.where(zs > 0, hi_c, lo_c) * Fz), zt)
+        hs = np.where(h_up, 1, np.where(h_dn, -1, hs))
+        ht = np.where(h_up | h_dn, hs * band - h, ht)
     return step.reshape(m, n)
