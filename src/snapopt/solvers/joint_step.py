@@ -43,14 +43,14 @@ MAX_ROUNDS = 5   # solves per step: rows added or joints frozen after each
 GROWTH = 3.0     # a round whose step is this many times larger than the last is rejected
 
 
-def objective_metric(p: Problem) -> sp.coo_matrix:
-    """H = W^2 (x) I + lambda D2^T D2 / dt^4 over the interior samples' angles, [(K-1) n]^2."""
-    m, n = p.K - 1, p.n
-    D2 = sp.diags([np.ones(m - 1), -2 * np.ones(m), np.ones(m - 1)], [-1, 0, 1], shape=(m, m)) if m > 1 \
-        else sp.identity(m) * -2.0
-    S = (D2.T @ D2) * (p.smoothness / p.dt**4)
-    H = sp.kron(S, sp.identity(n)) + sp.kron(sp.identity(m), sp.diags(p.weights**2 + 1e-9))
-    return H.tocsr().tocoo()   # each entry once
+def objective_metric(p: Problem):
+    """The objective's Hessian H = S (x) I_n + I (x) W^2 over the interior samples' angles,
+    S = lambda D2^T D2 / dt^4 (D2 the second difference, the ends fixed), as S's three
+    diagonals [(K-1)], [(K-2)], [(K-3)] and W^2 [n] (+1e-9, so that H is regular)."""
+    m = p.K - 1
+    D2 = sp.diags([np.ones(m - 1), -2 * np.ones(m), np.ones(m - 1)], [-1, 0, 1], shape=(m, m))
+    S = ((D2.T @ D2) * (p.smoothness / p.dt**4)).todia()
+    return tuple(S.diagonal(d) for d in range(3)) + (p.weights**2 + 1e-9,)
 
 
 def _pair(d_x, d_z, Jx, Jz):
@@ -114,14 +114,56 @@ def _solve_by_sample(r, c, v, key, rhs):
     return u[inv]
 
 
-def joint_space_step(p: Problem, q, alpha: float, zmp_margin: float, momentum_margin: float, H=None):
-    """delta theta [K-1, n] of one projection (module docstring); ``H`` from objective_metric if cached."""
+def _ankle_null_space(p: Problem, q):
+    """Per interior sample, the swing-ankle task J_a dtheta = e_a solved in closed form:
+    dtheta = dp + N u with dp = J_a^+ e_a and N [n, n-2] an orthonormal basis of J_a's null
+    space (numpy SVD, batched). Returned on all samples k = 0..K (zero at the fixed ends)."""
     K, n = p.K, p.n
-    m, nv = K - 1, (K - 1) * n
+    Ja = physics.ankle_jacobian(p.kin, q[1:-1])                     # [K-1, 2, n]
+    ax, az = physics.ankle_position(p.kin, q[1:-1])
+    ea = p.ankle_ref[1:-1] - np.hstack([ax, az])
+    U, sv, Vt = np.linalg.svd(Ja)                                   # Vt [K-1, n, n]
+    N = np.zeros((K + 1, n, n - 2))
+    N[1:-1] = np.transpose(Vt[:, 2:, :], (0, 2, 1))
+    dp = np.zeros((K + 1, n))
+    # J_a^+ e_a = V_r diag(1/s) U^T e_a
+    dp[1:-1] = np.einsum("kin,ki->kn", Vt[:, :2, :], np.einsum("kji,kj->ki", U, ea) / sv)
+    return N, dp
+
+
+def joint_space_step(p: Problem, q, alpha: float, zmp_margin: float, momentum_margin: float, H=None):
+    """delta theta [K-1, n] of one projection (module docstring); ``H`` from objective_metric if cached.
+
+    The ankle task is eliminated per sample (_ankle_null_space): the unknowns are the n - 2
+    null-space coordinates u^k, which narrows the banded KKT system."""
+    K, n = p.K, p.n
+    m, r = K - 1, n - 2
+    nv = m * r
     x, z = physics.mass_positions(p.kin, q)
     Jx, Jz = physics.jacobians(p.kin, q, p.kin.B)                  # [K+1, N, n], once per step
     mMy, Fz, B_My, B_Fz = zmp_linearisation(p, x, z, Jx, Jz)       # rows k = 1..K-1
     h, B_h = momentum_linearisation(p, x, z, Jx, Jz)                # rows k = 0..K-1
+    N, dp = _ankle_null_space(p, q)
+    s0, s1, s2, wd = objective_metric(p) if H is None else H
+    # the metric in u: H'_{j,j+d} = s_d N_j^T N_{j+d} (+ N_j^T W^2 N_j for d = 0), and the
+    # linear term g = N^T H dp
+    Ni = N[1:-1]
+    blocks = [s0[:, None, None] * np.eye(r) + np.einsum("kni,n,knj->kij", Ni, wd, Ni)]
+    Sdp = s0[:, None] * dp[1:-1]
+    for d_, s_ in ((1, s1), (2, s2)):
+        blocks.append(s_[:, None, None] * np.einsum("kni,knj->kij", Ni[:-d_], Ni[d_:]))
+        Sdp[:-d_] += s_[:, None] * dp[1 + d_:K]
+        Sdp[d_:] += s_[:, None] * dp[1:K - d_]
+    g = np.einsum("kni,kn->ki", Ni, Sdp + wd * dp[1:-1]).ravel()
+    ui = np.arange(m)[:, None, None] * r
+    hr, hc, hv = [], [], []
+    for d_, blk in enumerate(blocks):
+        rr = (ui[:m - d_] + np.arange(r)[None, :, None]) + 0 * np.arange(r)[None, None, :]
+        cc = (ui[d_:] + np.arange(r)[None, None, :]) + 0 * np.arange(r)[None, :, None]
+        hr.append(rr.ravel()), hc.append(cc.ravel()), hv.append(blk.ravel())
+        if d_:
+            hr.append(cc.ravel()), hc.append(rr.ravel()), hv.append(blk.ravel())
+    Hr, Hc, Hv = np.concatenate(hr), np.concatenate(hc), np.concatenate(hv)
     lo_c, hi_c = p.zmp_lower[1:-1] + zmp_margin, p.zmp_upper[1:-1] - zmp_margin
     band = p.band * (1 - momentum_margin)
     # which bound a row is held at (+1 upper, -1 lower, 0 free) and its target change:
@@ -131,62 +173,58 @@ def joint_space_step(p: Problem, q, alpha: float, zmp_margin: float, momentum_ma
     hs = np.where(h > band, 1, np.where(h < -band, -1, 0))
     zt = -alpha * (mMy - np.where(zs > 0, hi_c, lo_c) * Fz)
     ht = alpha * (hs * band - h)
-    Ja = physics.ankle_jacobian(p.kin, q[1:-1])                     # [K-1, 2, n]
-    ax, az = physics.ankle_position(p.kin, q[1:-1])
-    ea = p.ankle_ref[1:-1] - np.hstack([ax, az])
-    H = objective_metric(p) if H is None else H
-    qi = q[1:-1].ravel()
-    lo, hi = np.tile(p.limits[:, 0], m), np.tile(p.limits[:, 1], m)
-    frozen = np.zeros(nv, bool)
-    target = np.zeros(nv)
-    var_key = np.repeat(np.arange(1, K), n).astype(float)
-    d = np.zeros((K + 1, n))
+    # the rows in u: B N, and what dp already does to them
+    BN_My = np.stack([np.einsum("kn,kni->ki", B_My[:, j], N[j:K - 1 + j]) for j in range(3)], axis=1)
+    BN_Fz = np.stack([np.einsum("kn,kni->ki", B_Fz[:, j], N[j:K - 1 + j]) for j in range(3)], axis=1)
+    BN_h = np.stack([np.einsum("kn,kni->ki", B_h[:, j], N[j:K + j]) for j in range(2)], axis=1)
+    My_p0, Fz_p0, h_p0 = _apply(B_My, dp, 0), _apply(B_Fz, dp, 0), _apply(B_h, dp, 0)
+    qi = q[1:-1]
+    lo, hi = p.limits[:, 0], p.limits[:, 1]
+    frozen = np.zeros((m, n), bool)
+    target = np.zeros((m, n))
+    var_key = np.repeat(np.arange(1, K), r).astype(float)
+    d = dp.copy()
     prev = None
     for _ in range(MAX_ROUNDS):
         rows, cols, vals, rhs, keys = [], [], [], [], []
         nrow = 0
 
-        def add(ks, offsets, blocks, tgt):
-            """Rows whose block j sits at sample ks + offsets[j]; the fixed end samples dropped."""
+        def add(ks, offsets, blk, tgt):
+            """Rows whose block j [r] sits at sample ks + offsets[j]; the fixed end samples dropped."""
             nonlocal nrow
-            r = nrow + np.arange(len(ks))
-            keys.append(ks + 0.5 * (offsets[0] + offsets[-1]) + 0.25)   # after the angles of ks
+            rw = nrow + np.arange(len(ks))
+            keys.append(ks + 0.5 * (offsets[0] + offsets[-1]) + 0.25)   # after the unknowns of ks
             for j, off in enumerate(offsets):
                 s = ks + off
                 keep = (s >= 1) & (s <= K - 1)
-                rows.append(np.repeat(r[keep], n))
-                cols.append(((s[keep] - 1)[:, None] * n + np.arange(n)[None, :]).ravel())
-                vals.append(blocks[keep, j].ravel())
+                rows.append(np.repeat(rw[keep], r))
+                cols.append(((s[keep] - 1)[:, None] * r + np.arange(r)[None, :]).ravel())
+                vals.append(blk[keep, j].ravel())
             rhs.append(tgt)
             nrow += len(ks)
 
         a = np.flatnonzero(zs)
-        c_ = np.where(zs[a] > 0, hi_c[a], lo_c[a])[:, None, None]
-        add(a + 1, (-1, 0, 1), B_My[a] - c_ * B_Fz[a], zt[a])       # r = -M_y - c F_z
+        c_ = np.where(zs[a] > 0, hi_c[a], lo_c[a])
+        add(a + 1, (-1, 0, 1), BN_My[a] - c_[:, None, None] * BN_Fz[a],
+            zt[a] - (My_p0[a] - c_ * Fz_p0[a]))                     # r = -M_y - c F_z
         a = np.flatnonzero(hs)
-        add(a, (0, 1), B_h[a], ht[a])
-        ks = np.arange(1, K)
-        add(ks, (0,), Ja[:, 0][:, None, :], ea[:, 0])
-        add(ks, (0,), Ja[:, 1][:, None, :], ea[:, 1])
-        f = np.flatnonzero(frozen)                                 # frozen joints: dtheta_f = target_f
-        add(f // n + 1, (0,), np.zeros((len(f), 1, n)), target[f])
+        add(a, (0, 1), BN_h[a], ht[a] - h_p0[a])
+        fk, fj = np.nonzero(frozen)                                 # frozen joints: dtheta = target
+        add(fk + 1, (0,), N[fk + 1, fj][:, None, :], target[fk, fj] - dp[fk + 1, fj])
         ar, ac, av = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
-        ar[len(ar) - len(f) * n:] = -1                             # their zero blocks dropped ...
-        keep = ar >= 0
-        ar = np.concatenate([ar[keep], nrow - len(f) + np.arange(len(f))])   # ... for one 1 each
-        ac = np.concatenate([ac[keep], f])
-        av = np.concatenate([av[keep], np.ones(len(f))])
         diag = nv + np.arange(nrow)
-        # [H C^T; C -REG I]
-        r = np.concatenate([H.row, ar + nv, ac, diag])
-        c = np.concatenate([H.col, ac, ar + nv, diag])
-        v = np.concatenate([H.data, av, av, np.full(nrow, -REG)])
-        sol = _solve_by_sample(r, c, v, np.concatenate([var_key, np.concatenate(keys)]),
-                               np.concatenate([np.zeros(nv), np.concatenate(rhs)]))
-        if prev is not None and not np.max(np.abs(sol[:nv])) <= GROWTH * max(np.max(np.abs(prev)), 1e-12):
-            return prev.reshape(m, n)        # the rows added cannot all be held: keep the last step
-        step = prev = sol[:nv]
-        d[1:-1] = step.reshape(m, n)
+        # [H' C^T; C -REG I]
+        rr_ = np.concatenate([Hr, ar + nv, ac, diag])
+        cc_ = np.concatenate([Hc, ac, ar + nv, diag])
+        vv_ = np.concatenate([Hv, av, av, np.full(nrow, -REG)])
+        sol = _solve_by_sample(rr_, cc_, vv_, np.concatenate([var_key] + keys),
+                               np.concatenate([-g] + rhs))
+        u = sol[:nv].reshape(m, r)
+        step = dp[1:-1] + np.einsum("kni,ki->kn", Ni, u)
+        if prev is not None and not np.max(np.abs(step)) <= GROWTH * max(np.max(np.abs(prev)), 1e-12):
+            return prev                      # the rows added cannot all be held: keep the last step
+        prev = step
+        d[1:-1] = step
         new = qi + step
         over = ((new > hi) | (new < lo)) & ~frozen
         mMy_p, Fz_p = mMy + _apply(B_My, d, 0), Fz + _apply(B_Fz, d, 0)
@@ -203,4 +241,4 @@ def joint_space_step(p: Problem, q, alpha: float, zmp_margin: float, momentum_ma
         zt = np.where(z_up | z_dn, -(mMy - np.where(zs > 0, hi_c, lo_c) * Fz), zt)
         hs = np.where(h_up, 1, np.where(h_dn, -1, hs))
         ht = np.where(h_up | h_dn, hs * band - h, ht)
-    return step.reshape(m, n)
+    return step
