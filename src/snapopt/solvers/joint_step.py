@@ -26,14 +26,14 @@ GROWTH times, a sign that the rows cannot all be held, is dropped for the previo
 Both criteria are linearised through the positions: d/dtheta = sum_i d/dx_i J_x,i +
 d/dz_i J_z,i, with J from physics.jacobians (computed once per step). Every unknown and
 every row belongs to a sample; ordered by sample the KKT matrix is banded (half-bandwidth
-about 2(n + 4) + n whatever K is) and is solved with scipy.linalg.solve_banded (a general
+about 3(n - 2) + 4 whatever K is) and is solved with LAPACK's dgbsv (scipy.linalg.lapack; a general
 sparse LU, SuperLU, was 5-10x slower on it at K = 100).
 """
 from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.linalg import solve_banded
+from scipy.linalg.lapack import dgbsv
 
 from .. import physics
 from ..problem import Problem
@@ -55,7 +55,7 @@ def objective_metric(p: Problem):
 
 def _pair(d_x, d_z, Jx, Jz):
     """sum_i d/dx_i J_x,i + d/dz_i J_z,i per row: [R, n] from [R, N] and [R, N, n]."""
-    return np.einsum("ri,rij->rj", d_x, Jx) + np.einsum("ri,rij->rj", d_z, Jz)
+    return (d_x[:, None, :] @ Jx)[:, 0] + (d_z[:, None, :] @ Jz)[:, 0]
 
 
 def zmp_linearisation(p: Problem, x, z, Jx, Jz):
@@ -97,7 +97,7 @@ def momentum_linearisation(p: Problem, x, z, Jx, Jz):
 def _apply(B, d, first):
     """B [R, J, n] times the step d [K+1, n]: row r takes d[first + r + j] for block j."""
     R, J = B.shape[:2]
-    return sum(np.einsum("rn,rn->r", B[:, j], d[first + j:first + j + R]) for j in range(J))
+    return np.sum(B * np.stack([d[first + j:first + j + R] for j in range(J)], axis=1), axis=(1, 2))
 
 
 def _solve_by_sample(r, c, v, key, rhs):
@@ -108,9 +108,12 @@ def _solve_by_sample(r, c, v, key, rhs):
     inv[order] = np.arange(len(order))
     r, c = inv[r], inv[c]
     bw = int(np.max(np.abs(r - c)))
-    ab = np.zeros((2 * bw + 1, len(key)))
-    ab[bw + r - c, c] = v
-    u = solve_banded((bw, bw), ab, rhs[order], check_finite=False)
+    # LAPACK's gbsv band storage, with bw extra rows for the pivoting's fill
+    ab = np.zeros((3 * bw + 1, len(key)), order="F")
+    ab[2 * bw + r - c, c] = v
+    _, _, u, info = dgbsv(bw, bw, ab, rhs[order], overwrite_ab=True, overwrite_b=True)
+    if info > 0:
+        raise np.linalg.LinAlgError("joint step: singular KKT matrix")
     return u[inv]
 
 
@@ -148,13 +151,14 @@ def joint_space_step(p: Problem, q, alpha: float, zmp_margin: float, momentum_ma
     # the metric in u: H'_{j,j+d} = s_d N_j^T N_{j+d} (+ N_j^T W^2 N_j for d = 0), and the
     # linear term g = N^T H dp
     Ni = N[1:-1]
-    blocks = [s0[:, None, None] * np.eye(r) + np.einsum("kni,n,knj->kij", Ni, wd, Ni)]
+    NiT = np.transpose(Ni, (0, 2, 1))
+    blocks = [s0[:, None, None] * np.eye(r) + (NiT * wd) @ Ni]
     Sdp = s0[:, None] * dp[1:-1]
     for d_, s_ in ((1, s1), (2, s2)):
-        blocks.append(s_[:, None, None] * np.einsum("kni,knj->kij", Ni[:-d_], Ni[d_:]))
+        blocks.append(s_[:, None, None] * (NiT[:-d_] @ Ni[d_:]))
         Sdp[:-d_] += s_[:, None] * dp[1 + d_:K]
         Sdp[d_:] += s_[:, None] * dp[1:K - d_]
-    g = np.einsum("kni,kn->ki", Ni, Sdp + wd * dp[1:-1]).ravel()
+    g = ((Sdp + wd * dp[1:-1])[:, None, :] @ Ni).ravel()
     ui = np.arange(m)[:, None, None] * r
     hr, hc, hv = [], [], []
     for d_, blk in enumerate(blocks):
@@ -174,9 +178,9 @@ def joint_space_step(p: Problem, q, alpha: float, zmp_margin: float, momentum_ma
     zt = -alpha * (mMy - np.where(zs > 0, hi_c, lo_c) * Fz)
     ht = alpha * (hs * band - h)
     # the rows in u: B N, and what dp already does to them
-    BN_My = np.stack([np.einsum("kn,kni->ki", B_My[:, j], N[j:K - 1 + j]) for j in range(3)], axis=1)
-    BN_Fz = np.stack([np.einsum("kn,kni->ki", B_Fz[:, j], N[j:K - 1 + j]) for j in range(3)], axis=1)
-    BN_h = np.stack([np.einsum("kn,kni->ki", B_h[:, j], N[j:K + j]) for j in range(2)], axis=1)
+    BN_My = np.stack([(B_My[:, j, None, :] @ N[j:K - 1 + j])[:, 0] for j in range(3)], axis=1)
+    BN_Fz = np.stack([(B_Fz[:, j, None, :] @ N[j:K - 1 + j])[:, 0] for j in range(3)], axis=1)
+    BN_h = np.stack([(B_h[:, j, None, :] @ N[j:K + j])[:, 0] for j in range(2)], axis=1)
     My_p0, Fz_p0, h_p0 = _apply(B_My, dp, 0), _apply(B_Fz, dp, 0), _apply(B_h, dp, 0)
     qi = q[1:-1]
     lo, hi = p.limits[:, 0], p.limits[:, 1]
@@ -220,7 +224,7 @@ def joint_space_step(p: Problem, q, alpha: float, zmp_margin: float, momentum_ma
         sol = _solve_by_sample(rr_, cc_, vv_, np.concatenate([var_key] + keys),
                                np.concatenate([-g] + rhs))
         u = sol[:nv].reshape(m, r)
-        step = dp[1:-1] + np.einsum("kni,ki->kn", Ni, u)
+        step = dp[1:-1] + (Ni @ u[:, :, None])[..., 0]
         if prev is not None and not np.max(np.abs(step)) <= GROWTH * max(np.max(np.abs(prev)), 1e-12):
             return prev                      # the rows added cannot all be held: keep the last step
         prev = step
