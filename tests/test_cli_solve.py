@@ -95,3 +95,20 @@ def test_rerun_removes_an_earlier_runs_figures(tmp_path, capsys):
     assert main(["solve", "--out", str(out), "--no-plots"]) == 0
     assert not (out / "stick.png").exists() and (out / "solution.json").exists()
     assert "removed zmp.png" in capsys.readouterr().out
+
+
+def test_step_flag_chooses_the_iterative_step(tmp_path, capsys):
+    assert main(["solve", "--step", "mass", "--out", str(tmp_path / "m"), "--no-plots", "-q"]) == 0
+    d = json.loads((tmp_path / "m" / "solution.json").read_text())
+    assert d["options"]["step"] == "mass" and d["feasible"] is True
+    assert main(["solve", "--out", str(tmp_path / "j"), "--no-plots", "-q"]) == 0
+    j = json.loads((tmp_path / "j" / "solution.json").read_text())
+    assert j["options"]["step"] == "joint"
+    # the joint-space step lands closer to the snapshots than the per-mass step
+    assert j["metrics"]["objective"] < d["metrics"]["objective"]
+    capsys.readouterr()
+    assert main(["solve", "--step", "joint", "--momentum-step", "paper", "--out", str(tmp_path / "x")]) == 2
+    assert "applies to step='mass'" in capsys.readouterr().err
+    assert main(["solve", "--step", "joint", "--solver", "qp", "--out", str(tmp_path / "y")]) == 2
+    assert "--step: applies to --solver iterative" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
