@@ -1,30 +1,42 @@
 """The paper's iterative projection scheme (§3), with the corrections of PAPER_NOTES.md.
 
-Each iteration: balance adaptation (eqs. 12-24), then momentum adaptation (eqs. 25-41),
-each followed by the joint update theta += J^dagger dx (eqs. 24, 41).
+Two steps per iteration are available (option ``step``):
+
+- ``step="joint"`` (default): both criteria and the swing-ankle task in one minimum-norm
+  projection taken directly in joint space, in the objective's metric (joint_step.py),
+  then halved up to ``backtrack`` times until the summed violations drop.
+- ``step="mass"``, the paper's: balance adaptation (eqs. 12-24), then momentum adaptation
+  (eqs. 25-41), each followed by the joint update theta += J^dagger dx (eqs. 24, 41).
+  Chosen automatically when ``paper_exact`` or ``momentum_step="paper"`` is given.
+
+The mass step's parts:
 
 - Balance: delta u = alpha w (M_b - w^T u)/(w^T w) (eq. 18, corrected), then the
   tridiagonal A_i of every mass (eq. 22 with corrected eq. 20) solved together as one
   banded system (scipy.linalg.solve_banded).
 - Momentum, ``momentum_step="paper"``: eqs. (34)-(40) as written: h_O is projected along w
-  into [r_C x p_C ± b] and the bidiagonal A_i of eq. (39) is solved.  Along w every mass
-  moves in proportion to its mass, which is nearly a translation: on the bundled models it
-  changes h_C by only a few per cent of the intended amount, and the scheme stalls or drifts.
+  into [r_C x p_C ± b] and the bidiagonal A_i of eq. (39) is solved. Along w every mass
+  moves in proportion to its mass, which adds horizontal momentum at a height within 1 mm
+  of z_C: h_C moves by about 0 % of the intended amount (-0.4 % on walk), and the scheme
+  diverges. A mass at the stance ankle makes its A_i singular; it is held in x and named.
 - Momentum, ``momentum_step="smooth"`` (default): the same projection applied to h_C
-  itself (gap = ±b - h_C, times alpha), realised by the cheapest delta x in the norm
-  sum_i m_i (||dx_i||^2 + mu ||D2 dx_i||^2), mu = (``smoothing_time``/dt)^4 so that the
-  penalty is on the added acceleration whatever dt is: a smooth correction close to a
-  rotation about the CM. One small dense solve per iteration (see _momentum_dx_smooth).
+  itself (gap = ±b - h_C, times alpha) on the out-of-band samples and the first segment
+  h^0, realised by the cheapest delta x in the norm sum_i m_i (||dx_i||^2 + mu ||D2 dx_i||^2),
+  mu = (``smoothing_time``/dt)^4 so that the penalty is on the added acceleration whatever
+  dt is: a smooth correction close to a rotation about the CM; one banded KKT solve per
+  iteration (see _momentum_dx_smooth for why the impulse forces this choice of rows).
 - Joint update: per-sample least squares, batched. By default it keeps the swing ankle on
   its reference path (an equality task that also corrects drift), freezes joints at their
   limits, and penalises the side-effect motion of the masses in z with ``vertical_weight``
   (the paper's J is the x-Jacobian only; vertical jerks make F_z negative on small robots).
   ``paper_exact=True`` runs the raw theta += J_x^dagger dx instead.
-- alpha (default 0.8) and the margins (targets 1 mm inside the ZMP bounds, 5 % inside
-  the band) make the loop stop cleanly inside the tolerances; a step larger than
-  ``max_step_rad`` is scaled down (not with ``paper_exact``); growing violation for
-  ``diverge_window`` iterations, or a step that explodes, ends with status "failed"; a run
-  that does not converge reports its least-violating iterate.
+
+Both: alpha (default 0.8) and the margins (targets 1 mm inside the ZMP bounds, 5 % inside
+the band) make the loop stop cleanly inside the tolerances; a step larger than
+``max_step_rad`` is scaled down (not with ``paper_exact``); growing violation for
+``diverge_window`` iterations, or a step that explodes, ends with status "failed"; a run
+that does not converge reports its least-violating iterate, and on a problem whose
+momentum impulse cannot fit the band (Problem.ill_posed) says so.
 """
 from __future__ import annotations
 
