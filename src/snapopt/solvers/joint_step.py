@@ -4,11 +4,11 @@ The paper's step (``step="mass"``) asks each point mass for a delta x (eqs. 23, 
 then maps it to the joints with theta += J^dagger delta x (eqs. 24, 41). This step goes
 straight to the joints: per iteration it solves
 
-    min_dtheta  dtheta^T H dtheta   s.t.   A_zmp dtheta = -alpha r,   A_h dtheta = alpha gap,
+    min_dtheta  dtheta^T H dtheta   s.t.   A_zmp dtheta = t_zmp,   A_h dtheta = t_h,
                                             A_ankle dtheta = e_ankle,  frozen joints at their limits,
 
 with H the Hessian of the reported objective, sum_k ||W dtheta^k||^2 + lambda sum_k
-||D2 dtheta^k / dt^2||^2 (its own metric), and only the rows that are violated now:
+||D2 dtheta^k / dt^2||^2 (its own metric), on the rows that are violated now:
 
 - ZMP rows (eqs. 4-6 in moment form): r^k = -M_y^k - c F_z^k where -M_y^k leaves
   [M_b1, M_b2] = [(lo + margin) F_z, (hi - margin) F_z] (eqs. 15-16), c the crossed bound;
@@ -17,83 +17,97 @@ with H the Hessian of the reported objective, sum_k ||W dtheta^k||^2 + lambda su
   included, see iterative._momentum_dx_smooth), asked to move by alpha (+-b' - h);
 - the swing-ankle task on every interior sample (its drift corrected too).
 
+The rows inside their bounds are free, but a step must not push them out: after each
+solve, the free rows that the linearised step would take across a bound are added, held
+at that bound, and the joints that would leave their limits are frozen there; then the
+system is solved again (at most MAX_ROUNDS solves; a round whose step grows more than
+GROWTH times, a sign that the rows cannot all be held, is dropped for the previous one).
+
 Both criteria are linearised through the positions: d/dtheta = sum_i d/dx_i J_x,i +
-d/dz_i J_z,i, with J from physics.jacobians (computed once per step). The KKT system is
-one banded solve (scipy.linalg.solve_banded): every unknown and every row belongs to a
-sample, and ordered by sample the KKT matrix has a half-bandwidth of about 2(n + 4) + n
-whatever K is (a general sparse LU, SuperLU, was 5-10x slower on it at K = 100). A joint
-that would leave its limits is frozen at the limit and the system solved again (at most
-three times).
+d/dz_i J_z,i, with J from physics.jacobians (computed once per step). Every unknown and
+every row belongs to a sample; ordered by sample the KKT matrix is banded (half-bandwidth
+about 3(n - 2) + 4 whatever K is) and is solved with LAPACK's dgbsv (scipy.linalg.lapack; a general
+sparse LU, SuperLU, was 5-10x slower on it at K = 100).
 """
 from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.linalg import solve_banded
+from scipy.linalg.lapack import dgbsv
 
 from .. import physics
 from ..problem import Problem
 
 REG = 1e-10      # the KKT's (2,2) block: keeps it regular if frozen joints cost the ankle rank
-MAX_FREEZE = 3   # solves with newly frozen joints
+MAX_ROUNDS = 5   # solves per step: rows added or joints frozen after each
+GROWTH = 3.0     # a round whose step is this many times larger than the last is rejected
 
 
-def objective_metric(p: Problem) -> sp.coo_matrix:
-    """H = W^2 (x) I + lambda D2^T D2 / dt^4 over the interior samples' angles, [(K-1) n]^2."""
-    m, n = p.K - 1, p.n
-    D2 = sp.diags([np.ones(m - 1), -2 * np.ones(m), np.ones(m - 1)], [-1, 0, 1], shape=(m, m)) if m > 1 \
-        else sp.identity(m) * -2.0
-    S = (D2.T @ D2) * (p.smoothness / p.dt**4)
-    H = sp.kron(S, sp.identity(n)) + sp.kron(sp.identity(m), sp.diags(p.weights**2 + 1e-9))
-    return H.tocsr().tocoo()   # each entry once
+def objective_metric(p: Problem):
+    """The objective's Hessian H = S (x) I_n + I (x) W^2 over the interior samples' angles,
+    S = lambda D2^T D2 / dt^4 (D2 the second difference, the ends fixed), as S's three
+    diagonals [(K-1)], [(K-2)], [(K-3)] and W^2 [n] (+1e-9, so that H is regular)."""
+    m = p.K - 1
+    D2 = sp.diags([np.ones(m - 1), -2 * np.ones(m), np.ones(m - 1)], [-1, 0, 1], shape=(m, m))
+    S = ((D2.T @ D2) * (p.smoothness / p.dt**4)).todia()
+    return tuple(S.diagonal(d) for d in range(3)) + (p.weights**2 + 1e-9,)
 
 
-def _zmp_rows(p: Problem, x, z, Jx, Jz, alpha, margin):
-    """Active ZMP rows: (sample k, d r^k / d theta^{k-1,k,k+1} [3, n], target) for r outside the bounds."""
-    w, dt = p.w, p.dt
+def _pair(d_x, d_z, Jx, Jz):
+    """sum_i d/dx_i J_x,i + d/dz_i J_z,i per row: [R, n] from [R, N] and [R, N, n]."""
+    return (d_x[:, None, :] @ Jx)[:, 0] + (d_z[:, None, :] @ Jz)[:, 0]
+
+
+def zmp_linearisation(p: Problem, x, z, Jx, Jz, q=None):
+    """-M_y^k and F_z^k (eqs. 12, 2 with the central differences of eq. 19; physics.zmp_moment,
+    with the ground-plane and spin terms of the model) on k = 1..K-1, and their derivatives
+    with respect to theta^{k-1}, theta^k, theta^{k+1}: [K-1, 3, n] each. ``q`` [K+1, n] is
+    needed when the model has rotational inertia."""
+    w, dt, d = p.w, p.dt, p.ankle_height
+    qs = (None, None, None) if p.spin is None else (q[:-2], q[1:-1], q[2:])
+    Fz, mMy = physics.zmp_moment(x[:-2], x[1:-1], x[2:], z[:-2], z[1:-1], z[2:], w, dt, physics.G, d,
+                                 p.spin, *qs)
+    Fz, mMy = Fz[:, 0], mMy[:, 0]
     xi, zi = x[1:-1], z[1:-1]
     ax = (x[2:] - 2 * xi + x[:-2]) / dt**2
     az = (z[2:] - 2 * zi + z[:-2]) / dt**2
-    Fz = (az + physics.G) @ w
-    mMy = ((az + physics.G) * xi - ax * zi) @ w
-    lo = (p.zmp_lower[1:-1] + margin) * Fz
-    hi = (p.zmp_upper[1:-1] - margin) * Fz
-    c = np.where(mMy > hi, p.zmp_upper[1:-1] - margin, p.zmp_lower[1:-1] + margin)
-    act = np.flatnonzero((mMy > hi) | (mMy < lo))
-    c = c[act][:, None]
-    xi, zi, ax, az = xi[act], zi[act], ax[act], az[act]
-    k = act + 1
-    # d r / d x, d z at k (centre) and k +- 1 (sides); r = -M_y - c F_z
-    dxc = w * (az + physics.G + 2 * zi / dt**2)
-    dxs = -w * zi / dt**2
-    dzc = w * (-2 * xi / dt**2 - ax + 2 * c / dt**2)
-    dzs = w * (xi - c) / dt**2
-    blocks = np.stack([np.einsum("ri,rij->rj", dxs, Jx[k - 1]) + np.einsum("ri,rij->rj", dzs, Jz[k - 1]),
-                       np.einsum("ri,rij->rj", dxc, Jx[k]) + np.einsum("ri,rij->rj", dzc, Jz[k]),
-                       np.einsum("ri,rij->rj", dxs, Jx[k + 1]) + np.einsum("ri,rij->rj", dzs, Jz[k + 1])], axis=1)
-    r = mMy[act] - c[:, 0] * Fz[act]
-    return k, blocks, -alpha * r
+    # -M_y = sum m((zdd + g) x - xdd (z + d)) - spin . qdd: d/dx at k, k+-1; d/dz at k, k+-1
+    dxc, dxs = w * (az + physics.G + 2 * (zi + d) / dt**2), -w * (zi + d) / dt**2
+    dzc, dzs = w * (-2 * xi / dt**2 - ax), w * xi / dt**2
+    zero = np.zeros_like(xi)
+    fzc, fzs = np.broadcast_to(-2 * w / dt**2, xi.shape), np.broadcast_to(w / dt**2, xi.shape)
+    B_My = np.stack([_pair(dxs, dzs, Jx[:-2], Jz[:-2]), _pair(dxc, dzc, Jx[1:-1], Jz[1:-1]),
+                     _pair(dxs, dzs, Jx[2:], Jz[2:])], axis=1)
+    if p.spin is not None:
+        B_My = B_My + np.array([-1.0, 2.0, -1.0])[None, :, None] * p.spin[None, None, :] / dt**2
+    B_Fz = np.stack([_pair(zero, fzs, Jx[:-2], Jz[:-2]), _pair(zero, fzc, Jx[1:-1], Jz[1:-1]),
+                     _pair(zero, fzs, Jx[2:], Jz[2:])], axis=1)
+    return mMy, Fz, B_My, B_Fz
 
 
-def _momentum_rows(p: Problem, x, z, Jx, Jz, alpha, margin):
-    """Active momentum rows: (k, d h^k / d theta^{k,k+1} [2, n], target), k = 0..K-1, |h^k| > b'."""
+def momentum_linearisation(p: Problem, x, z, Jx, Jz, q=None):
+    """h_C,y^k for k = 0..K-1 (forward differences, eq. 37; physics.cm_momentum, with the spin
+    term of the model) and its derivatives with respect to theta^k, theta^{k+1}: [K, 2, n].
+    With xi = x - x_C, zeta = z - z_C: dh/dx^k = -m zeta^{k+1}/dt, dh/dx^{k+1} = m zeta^k/dt,
+    dh/dz^k = m xi^{k+1}/dt, dh/dz^{k+1} = -m xi^k/dt (the CM terms cancel since
+    sum_i m_i xi_i = 0), and -spin/dt, +spin/dt from sum I phi_dot."""
     w, dt = p.w, p.dt
     M = w.sum()
-    xc, zc = (x @ w) / M, (z @ w) / M
-    xi, zeta = x - xc[:, None], z - zc[:, None]
-    h = physics.cm_momentum(x[:-1], x[1:], z[:-1], z[1:], w, dt)[:, 0]   # h^0..h^{K-1}
-    b = p.band * (1 - margin)
-    gap = np.where(h > b, b - h, np.where(h < -b, -b - h, 0.0)) * alpha
-    act = np.flatnonzero(gap)
-    k = act
-    z0, z1, x0, x1 = zeta[k], zeta[k + 1], xi[k], xi[k + 1]
-    dx0 = -w * z1 / dt          # = -m (zeta^k/dt + (zeta^{k+1} - zeta^k)/dt)
-    dx1 = w * z0 / dt
-    dz0 = w * x1 / dt           # = m ((xi^{k+1} - xi^k)/dt + xi^k/dt)
-    dz1 = -w * x0 / dt
-    blocks = np.stack([np.einsum("ri,rij->rj", dx0, Jx[k]) + np.einsum("ri,rij->rj", dz0, Jz[k]),
-                       np.einsum("ri,rij->rj", dx1, Jx[k + 1]) + np.einsum("ri,rij->rj", dz1, Jz[k + 1])], axis=1)
-    return k, blocks, gap[act]
+    xi = x - ((x @ w) / M)[:, None]
+    zeta = z - ((z @ w) / M)[:, None]
+    qs = (None, None) if p.spin is None else (q[:-1], q[1:])
+    h = physics.cm_momentum(x[:-1], x[1:], z[:-1], z[1:], w, dt, p.spin, *qs)[:, 0]
+    B_h = np.stack([_pair(-w * zeta[1:] / dt, w * xi[1:] / dt, Jx[:-1], Jz[:-1]),
+                    _pair(w * zeta[:-1] / dt, -w * xi[:-1] / dt, Jx[1:], Jz[1:])], axis=1)
+    if p.spin is not None:
+        B_h = B_h + np.array([-1.0, 1.0])[None, :, None] * p.spin[None, None, :] / dt
+    return h, B_h
+
+
+def _apply(B, d, first):
+    """B [R, J, n] times the step d [K+1, n]: row r takes d[first + r + j] for block j."""
+    R, J = B.shape[:2]
+    return np.sum(B * np.stack([d[first + j:first + j + R] for j in range(J)], axis=1), axis=(1, 2))
 
 
 def _solve_by_sample(r, c, v, key, rhs):
@@ -104,74 +118,141 @@ def _solve_by_sample(r, c, v, key, rhs):
     inv[order] = np.arange(len(order))
     r, c = inv[r], inv[c]
     bw = int(np.max(np.abs(r - c)))
-    ab = np.zeros((2 * bw + 1, len(key)))
-    ab[bw + r - c, c] = v
-    u = solve_banded((bw, bw), ab, rhs[order], check_finite=False)
+    # LAPACK's gbsv band storage, with bw extra rows for the pivoting's fill
+    ab = np.zeros((3 * bw + 1, len(key)), order="F")
+    ab[2 * bw + r - c, c] = v
+    _, _, u, info = dgbsv(bw, bw, ab, rhs[order], overwrite_ab=True, overwrite_b=True)
+    if info > 0:
+        raise np.linalg.LinAlgError("joint step: singular KKT matrix")
     return u[inv]
 
 
-def joint_space_step(p: Problem, q, alpha: float, zmp_margin: float, momentum_margin: float, H=None):
-    """delta theta [K-1, n] of one projection (module docstring); ``H`` from objective_metric if cached."""
+def _ankle_null_space(p: Problem, q):
+    """Per interior sample, the swing-ankle task J_a dtheta = e_a solved in closed form:
+    dtheta = dp + N u with dp = J_a^+ e_a and N [n, n-2] an orthonormal basis of J_a's null
+    space (numpy SVD, batched). Returned on all samples k = 0..K (zero at the fixed ends)."""
     K, n = p.K, p.n
-    m = K - 1
-    x, z = physics.mass_positions(p.kin, q)
-    Jx, Jz = physics.jacobians(p.kin, q, p.kin.B)                  # [K+1, N, n], once per step
-    rows, cols, vals, rhs, keys = [], [], [], [], []
-    nrow = 0
-
-    def add(ks, offsets, blocks, target):
-        """Rows whose block j sits at sample ks + offsets[j]; fixed end samples dropped."""
-        nonlocal nrow
-        r = nrow + np.arange(len(ks))
-        keys.append(ks + 0.5 * (offsets[0] + offsets[-1]) + 0.25)   # ordered after the angles of ks
-        for j, off in enumerate(offsets):
-            s = ks + off
-            keep = (s >= 1) & (s <= K - 1)
-            rr = np.repeat(r[keep], n)
-            cc = ((s[keep] - 1)[:, None] * n + np.arange(n)[None, :]).ravel()
-            rows.append(rr), cols.append(cc), vals.append(blocks[keep, j].ravel())
-        rhs.append(target)
-        nrow += len(ks)
-
-    k, bl, t = _zmp_rows(p, x, z, Jx, Jz, alpha, zmp_margin)
-    add(k, (-1, 0, 1), bl, t)
-    k, bl, t = _momentum_rows(p, x, z, Jx, Jz, alpha, momentum_margin)
-    add(k, (0, 1), bl, t)
     Ja = physics.ankle_jacobian(p.kin, q[1:-1])                     # [K-1, 2, n]
     ax, az = physics.ankle_position(p.kin, q[1:-1])
     ea = p.ankle_ref[1:-1] - np.hstack([ax, az])
-    ks = np.arange(1, K)
-    add(ks, (0,), Ja[:, 0][:, None, :], ea[:, 0])
-    add(ks, (0,), Ja[:, 1][:, None, :], ea[:, 1])
-    ar, ac, av = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
-    b = np.concatenate(rhs)
-    row_key = np.concatenate(keys)
-    var_key = np.repeat(np.arange(1, K), n).astype(float)
-    H = objective_metric(p) if H is None else H
-    qi = q[1:-1].ravel()
-    nv = m * n
-    lo, hi = p.q_lower[1:-1].ravel(), p.q_upper[1:-1].ravel()   # per-sample bounds (fixed: lo = hi)
+    U, sv, Vt = np.linalg.svd(Ja)                                   # Vt [K-1, n, n]
+    N = np.zeros((K + 1, n, n - 2))
+    N[1:-1] = np.transpose(Vt[:, 2:, :], (0, 2, 1))
+    dp = np.zeros((K + 1, n))
+    # J_a^+ e_a = V_r diag(1/s) U^T e_a
+    dp[1:-1] = np.einsum("kin,ki->kn", Vt[:, :2, :], np.einsum("kji,kj->ki", U, ea) / sv)
+    return N, dp
+
+
+def joint_space_step(p: Problem, q, alpha: float, zmp_margin: float, momentum_margin: float, H=None):
+    """delta theta [K-1, n] of one projection (module docstring); ``H`` from objective_metric if cached.
+
+    The ankle task is eliminated per sample (_ankle_null_space): the unknowns are the n - 2
+    null-space coordinates u^k, which narrows the banded KKT system."""
+    K, n = p.K, p.n
+    m, r = K - 1, n - 2
+    nv = m * r
+    x, z = physics.mass_positions(p.kin, q)
+    Jx, Jz = physics.jacobians(p.kin, q, p.kin.B)                  # [K+1, N, n], once per step
+    mMy, Fz, B_My, B_Fz = zmp_linearisation(p, x, z, Jx, Jz, q)    # rows k = 1..K-1
+    h, B_h = momentum_linearisation(p, x, z, Jx, Jz, q)             # rows k = 0..K-1
+    N, dp = _ankle_null_space(p, q)
+    s0, s1, s2, wd = objective_metric(p) if H is None else H
+    # the metric in u: H'_{j,j+d} = s_d N_j^T N_{j+d} (+ N_j^T W^2 N_j for d = 0), and the
+    # linear term g = N^T H dp
+    Ni = N[1:-1]
+    NiT = np.transpose(Ni, (0, 2, 1))
+    blocks = [s0[:, None, None] * np.eye(r) + (NiT * wd) @ Ni]
+    Sdp = s0[:, None] * dp[1:-1]
+    for d_, s_ in ((1, s1), (2, s2)):
+        blocks.append(s_[:, None, None] * (NiT[:-d_] @ Ni[d_:]))
+        Sdp[:-d_] += s_[:, None] * dp[1 + d_:K]
+        Sdp[d_:] += s_[:, None] * dp[1:K - d_]
+    g = ((Sdp + wd * dp[1:-1])[:, None, :] @ Ni).ravel()
+    ui = np.arange(m)[:, None, None] * r
+    hr, hc, hv = [], [], []
+    for d_, blk in enumerate(blocks):
+        rr = (ui[:m - d_] + np.arange(r)[None, :, None]) + 0 * np.arange(r)[None, None, :]
+        cc = (ui[d_:] + np.arange(r)[None, None, :]) + 0 * np.arange(r)[None, :, None]
+        hr.append(rr.ravel()), hc.append(cc.ravel()), hv.append(blk.ravel())
+        if d_:
+            hr.append(cc.ravel()), hc.append(rr.ravel()), hv.append(blk.ravel())
+    Hr, Hc, Hv = np.concatenate(hr), np.concatenate(hc), np.concatenate(hv)
+    lo_c, hi_c = p.zmp_lower[1:-1] + zmp_margin, p.zmp_upper[1:-1] - zmp_margin
+    band = p.band * (1 - momentum_margin)
+    # which bound a row is held at (+1 upper, -1 lower, 0 free) and its target change:
+    # violated rows move by alpha times their excess (eqs. 18, 36); rows that the step would
+    # push across a bound are added (below) and held at it
+    zs = np.where(mMy > hi_c * Fz, 1, np.where(mMy < lo_c * Fz, -1, 0))
+    hs = np.where(h > band, 1, np.where(h < -band, -1, 0))
+    zt = -alpha * (mMy - np.where(zs > 0, hi_c, lo_c) * Fz)
+    ht = alpha * (hs * band - h)
+    # the rows in u: B N, and what dp already does to them
+    BN_My = np.stack([(B_My[:, j, None, :] @ N[j:K - 1 + j])[:, 0] for j in range(3)], axis=1)
+    BN_Fz = np.stack([(B_Fz[:, j, None, :] @ N[j:K - 1 + j])[:, 0] for j in range(3)], axis=1)
+    BN_h = np.stack([(B_h[:, j, None, :] @ N[j:K + j])[:, 0] for j in range(2)], axis=1)
+    My_p0, Fz_p0, h_p0 = _apply(B_My, dp, 0), _apply(B_Fz, dp, 0), _apply(B_h, dp, 0)
+    qi = q[1:-1]
+    lo, hi = p.q_lower[1:-1], p.q_upper[1:-1]      # per-sample bounds (a fixed sample: lo = hi)
     frozen = lo == hi
-    target = np.zeros(nv)
-    for _ in range(MAX_FREEZE + 1):
-        f = np.flatnonzero(frozen)
-        fr = nrow + np.arange(len(f))            # rows dtheta_f = target_f
-        nc = nrow + len(f)
-        cr = np.concatenate([ar, fr]) + nv       # constraint rows, after the angles
-        cc = np.concatenate([ac, f])
-        cv = np.concatenate([av, np.ones(len(f))])
-        diag = nv + np.arange(nc)
-        # [H C^T; C -REG I]
-        r = np.concatenate([H.row, cr, cc, diag])
-        c = np.concatenate([H.col, cc, cr, diag])
-        v = np.concatenate([H.data, cv, cv, np.full(nc, -REG)])
-        sol = _solve_by_sample(r, c, v, np.concatenate([var_key, row_key, var_key[f] + 0.25]),
-                               np.concatenate([np.zeros(nv), b, target[f]]))
-        step = sol[:nv]
+    target = np.zeros((m, n))
+    var_key = np.repeat(np.arange(1, K), r).astype(float)
+    d = dp.copy()
+    prev = None
+    for _ in range(MAX_ROUNDS):
+        rows, cols, vals, rhs, keys = [], [], [], [], []
+        nrow = 0
+
+        def add(ks, offsets, blk, tgt):
+            """Rows whose block j [r] sits at sample ks + offsets[j]; the fixed end samples dropped."""
+            nonlocal nrow
+            rw = nrow + np.arange(len(ks))
+            keys.append(ks + 0.5 * (offsets[0] + offsets[-1]) + 0.25)   # after the unknowns of ks
+            for j, off in enumerate(offsets):
+                s = ks + off
+                keep = (s >= 1) & (s <= K - 1)
+                rows.append(np.repeat(rw[keep], r))
+                cols.append(((s[keep] - 1)[:, None] * r + np.arange(r)[None, :]).ravel())
+                vals.append(blk[keep, j].ravel())
+            rhs.append(tgt)
+            nrow += len(ks)
+
+        a = np.flatnonzero(zs)
+        c_ = np.where(zs[a] > 0, hi_c[a], lo_c[a])
+        add(a + 1, (-1, 0, 1), BN_My[a] - c_[:, None, None] * BN_Fz[a],
+            zt[a] - (My_p0[a] - c_ * Fz_p0[a]))                     # r = -M_y - c F_z
+        a = np.flatnonzero(hs)
+        add(a, (0, 1), BN_h[a], ht[a] - h_p0[a])
+        fk, fj = np.nonzero(frozen)                                 # frozen joints: dtheta = target
+        add(fk + 1, (0,), N[fk + 1, fj][:, None, :], target[fk, fj] - dp[fk + 1, fj])
+        ar, ac, av = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+        diag = nv + np.arange(nrow)
+        # [H' C^T; C -REG I]
+        rr_ = np.concatenate([Hr, ar + nv, ac, diag])
+        cc_ = np.concatenate([Hc, ac, ar + nv, diag])
+        vv_ = np.concatenate([Hv, av, av, np.full(nrow, -REG)])
+        sol = _solve_by_sample(rr_, cc_, vv_, np.concatenate([var_key] + keys),
+                               np.concatenate([-g] + rhs))
+        u = sol[:nv].reshape(m, r)
+        step = dp[1:-1] + (Ni @ u[:, :, None])[..., 0]
+        if prev is not None and not np.max(np.abs(step)) <= GROWTH * max(np.max(np.abs(prev)), 1e-12):
+            return prev                      # the rows added cannot all be held: keep the last step
+        prev = step
+        d[1:-1] = step
         new = qi + step
         over = ((new > hi) | (new < lo)) & ~frozen
-        if not over.any():
+        mMy_p, Fz_p = mMy + _apply(B_My, d, 0), Fz + _apply(B_Fz, d, 0)
+        h_p = h + _apply(B_h, d, 0)
+        z_up = (zs == 0) & (mMy_p > hi_c * Fz_p)
+        z_dn = (zs == 0) & (mMy_p < lo_c * Fz_p)
+        h_up = (hs == 0) & (h_p > band)
+        h_dn = (hs == 0) & (h_p < -band)
+        if not (over.any() or z_up.any() or z_dn.any() or h_up.any() or h_dn.any()):
             break
         frozen |= over
         target = np.clip(new, lo, hi) - qi
-    return step.reshape(m, n)
+        zs = np.where(z_up, 1, np.where(z_dn, -1, zs))
+        zt = np.where(z_up | z_dn, -(mMy - np.where(zs > 0, hi_c, lo_c) * Fz), zt)
+        hs = np.where(h_up, 1, np.where(h_dn, -1, hs))
+        ht = np.where(h_up | h_dn, hs * band - h, ht)
+    return step
