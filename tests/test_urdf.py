@@ -167,7 +167,11 @@ def test_check_against_exit_codes(tmp_path):
     r = subprocess.run(run + ["check", str(out), "--against", str(DATA / "planar_biped.urdf")],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
-    assert r.stdout.count(" ok") == 4
+    assert r.stdout.count(" ok") == 4 and "note:" not in r.stdout
+    edited = tmp_path / "edited.urdf"            # same robot, another file: still agrees, with a note
+    edited.write_text((DATA / "planar_biped.urdf").read_text() + "<!-- edited -->\n")
+    r = subprocess.run(run + ["check", str(out), "--against", str(edited)], capture_output=True, text=True)
+    assert r.returncode == 0 and "its sha256 differs from urdf.sha256" in r.stdout
     # a model whose knee is taken as exactly +-y while the URDF's is tilted differs by more than 1e-9
     tilted = tmp_path / "tilted.toml"
     subprocess.run(run + ["import-urdf", str(DATA / "tilted_knee.urdf"), "--out", str(tilted),

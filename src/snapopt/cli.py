@@ -422,6 +422,10 @@ def check_against(path, urdf, postures: int) -> int:
     rows = compare(model, urdf, postures=postures)
     print(f"{path} against {urdf}: {postures} random postures of the {model.n_joints} kept joints "
           f"(tolerance {TOL:g})")
+    import hashlib
+    sha = (model.urdf or {}).get("sha256")
+    if sha and Path(urdf).is_file() and hashlib.sha256(Path(urdf).read_bytes()).hexdigest() != sha:
+        print(f"note: {urdf} is not the file the model was imported from (its sha256 differs from urdf.sha256)")
     print(f"{'quantity':<16} {'unit':<9} {'max |snapopt - pinocchio|':>26}  {'where':<34} verdict")
     for r in rows:
         print(f"{r['quantity']:<16} {r['unit']:<9} {r['max_difference']:>26.3e}  {r['where']:<34} "

@@ -14,7 +14,7 @@ import numpy as np
 
 from .errors import InputError
 from .physics import G
-from .urdf import AXES, frame_id, frame_O, load_robot
+from .urdf import AXES, frame_id, frame_O, load_robot, pinocchio
 
 TOL = 1e-9   # m, kg, kg m^2/s
 
@@ -23,8 +23,7 @@ class PinSide:
     """The URDF posed through a model's joint map."""
 
     def __init__(self, model, urdf_path):
-        import pinocchio as pin
-        self.pin = pin
+        self.pin = pin = pinocchio()
         u = model.urdf
         if u is None:
             raise InputError(f"{model.source}: urdf: the model has no [urdf] table (only a model written by "
