@@ -45,3 +45,22 @@ def test_default_walk_matches_golden(walk_iterative):
         np.testing.assert_allclose(got[key], want[key], rtol=1e-6, atol=1e-9, err_msg=key)
     for key, value in want["metrics"].items():
         assert got["metrics"][key] == pytest.approx(value, rel=1e-6), key
+
+
+GOLDEN_TALOS = Path(__file__).parent / "data" / "golden_talos_walk.json"
+
+
+def test_talos_walk_matches_golden():
+    """The bundled talos model (ZMP on the sole, links' inertia) on talos_walk, iterative."""
+    import snapopt
+    sol = snapopt.solve(snapopt.Problem("talos", "talos_walk"), solver="iterative")
+    got = digest(sol)
+    if os.environ.get("SNAPOPT_UPDATE_GOLDEN"):
+        GOLDEN_TALOS.write_text(json.dumps(got, indent=1) + "\n")
+        pytest.skip("golden file rewritten")
+    want = json.loads(GOLDEN_TALOS.read_text())
+    assert (got["status"], got["iterations"], got["feasible"]) == (want["status"], want["iterations"], want["feasible"])
+    for key in ("q_ref", "q", "zmp_initial", "zmp", "hn", "history_zmp"):
+        np.testing.assert_allclose(got[key], want[key], rtol=1e-6, atol=1e-9, err_msg=key)
+    for key, value in want["metrics"].items():
+        assert got["metrics"][key] == pytest.approx(value, rel=1e-6), key
