@@ -4,7 +4,8 @@ tests/data/golden_walk.json is the iterative backend's, tests/data/golden_<backe
 every other built-in backend's. A silent change of the physics, the spline, the walk or a
 solver shows up here. After an intended change, regenerate with
 ``SNAPOPT_UPDATE_GOLDEN=1 python -m pytest tests/test_golden.py`` (or
-``SNAPOPT_UPDATE_GOLDEN=nlp`` for one backend) and say why in the commit message.
+``SNAPOPT_UPDATE_GOLDEN=nlp`` for one backend, ``=talos_walk`` for the talos digest) and say why
+in the commit message.
 """
 import json
 import os
@@ -47,9 +48,9 @@ def _update(backend: str) -> bool:
     return flag in ("1", "all") or backend in flag.split(",")
 
 
-def check_golden(sol, backend):
+def check_golden(sol, backend, path=None):
     got = digest(sol)
-    path = golden_path(backend)
+    path = golden_path(backend) if path is None else path
     if _update(backend):
         path.parent.mkdir(exist_ok=True)
         path.write_text(json.dumps(got, indent=1) + "\n")
@@ -71,3 +72,9 @@ def test_default_walk_matches_golden(walk_iterative):
 @pytest.mark.parametrize("backend", [b for b in registry.BUILTIN if b != "iterative"])
 def test_every_builtin_backend_matches_its_golden(walk_problem, backend):
     check_golden(snapopt.solve(walk_problem, solver=backend), backend)
+
+
+def test_talos_walk_matches_golden():
+    """The bundled talos model (ZMP on the sole, links' inertia) on talos_walk, iterative."""
+    sol = snapopt.solve(snapopt.Problem("talos", "talos_walk"), solver="iterative")
+    check_golden(sol, "talos_walk", DATA / "golden_talos_walk.json")
