@@ -28,6 +28,9 @@ BASE_JOINTS = ("base_x", "base_z", "base_pitch")   # slide x, slide z, hinge y a
 BASE_MASS = 1e-9      # kg at O: MuJoCo needs a mass on a moving body; its weight is removed
 SOLE_THICKNESS = 0.02   # m, the simulated sole box, above the ground plane z = 0
 SOLE_WIDTH = 0.10       # m, in y (the model is planar; contact needs an area)
+# sole-floor contact: friction 1, and a stiff contact (time constant 2 ms; MuJoCo's default of
+# 20 ms lets the sole sink 2 mm and tilt 0.3 deg under the robot's weight alone)
+CONTACT = 'friction="1 0.005 0.0001" condim="3" solref="0.0005 1"'
 
 
 def _f(v: float) -> str:
@@ -94,25 +97,33 @@ def mjcf(model, gravity: float, *, foot_mass: float | None = None, timestep: flo
                      f'diaginertia="{_f(POINT_INERTIA)} {_f(POINT_INERTIA)} {_f(POINT_INERTIA)}"/>')
     else:
         heel, toe = model.heel, model.toe
-        lines.append('    <geom name="floor" type="plane" size="5 5 0.1" pos="0 0 0" friction="1 0.005 0.0001" '
-                     'condim="3"/>')
+
+        def box(a, b):   # a solid box's moment of inertia about the axis normal to sides a, b
+            return foot_mass * (a * a + b * b) / 12
+        lines.append(f'    <geom name="floor" type="plane" size="5 5 0.1" pos="0 0 0" {CONTACT}/>')
         lines.append('    <body name="base" pos="0 0 0">')
         lines += _base_joints("      ")
         lines.append(f'      <geom name="sole" type="box" size="{_f((heel + toe) / 2)} {_f(SOLE_WIDTH / 2)} '
                      f'{_f(SOLE_THICKNESS / 2)}" pos="{_f((toe - heel) / 2)} 0 {_f(SOLE_THICKNESS / 2)}" '
-                     'friction="1 0.005 0.0001" condim="3"/>')
+                     f'{CONTACT}/>')
         lines.append(f'      <inertial pos="{_f((toe - heel) / 2)} 0 {_f(SOLE_THICKNESS / 2)}" mass="{_f(foot_mass)}" '
-                     f'diaginertia="{_f(foot_mass * 1e-3)} {_f(foot_mass * 1e-3)} {_f(foot_mass * 1e-3)}"/>')
+                     f'diaginertia="{_f(box(SOLE_WIDTH, SOLE_THICKNESS))} {_f(box(heel + toe, SOLE_THICKNESS))} '
+                     f'{_f(box(heel + toe, SOLE_WIDTH))}"/>')
     for root in children.get("ground", []):
         lines += body(root, "      ")
     lines += ["    </body>", "  </worldbody>"]
     if foot_mass is not None:
-        # the sole is the only geometry, so only sole-floor contact exists
+        # the sole is the only geometry, so only sole-floor contact exists; per joint a torque
+        # motor and a rate servo
         lines.append("  <actuator>")
         for link in model.links:
             if link.joint:
                 lines.append(f'    <motor name={quoteattr(link.joint)} joint={quoteattr(link.joint)} '
                              'ctrllimited="false"/>')
+                # damping towards a reference rate, integrated implicitly by implicitfast
+                # (its gain kv is set per joint after compiling)
+                lines.append(f'    <velocity name={quoteattr("rate:" + link.joint)} joint={quoteattr(link.joint)} '
+                             'kv="1" ctrllimited="false"/>')
         lines.append("  </actuator>")
     lines.append("</mujoco>")
     return "\n".join(lines) + "\n"
