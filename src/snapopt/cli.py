@@ -1,4 +1,4 @@
-"""The ``snapopt`` command: solve, list, check, plot, bench.
+"""The ``snapopt`` command: solve, list, check, plot, verify, bench.
 
 Exit codes: 0 feasible; 3 the solver ended without a feasible trajectory (files still
 written); 2 bad input or usage (one line naming the file and field; nothing written);
@@ -90,6 +90,14 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--out", default=None, help="output folder (default: the solution's folder)")
     pl.add_argument("--animate", action="store_true")
     pl.add_argument("--show", action="store_true")
+
+    vf = sub.add_parser("verify", help="check a solution's physics in MuJoCo: on the samples, between them, "
+                                       "and in a simulation (needs snapopt[sim])")
+    vf.add_argument("solution")
+    vf.add_argument("--rate", type=float, default=1000.0, help="playback rate between the samples [Hz] (default 1000)")
+    vf.add_argument("--simulate", action="store_true", help="also simulate the trajectory on a real foot")
+    vf.add_argument("--reference", action="store_true", help="check the file's interpolated trajectory q_ref instead")
+    vf.add_argument("--out", default=None, help="output folder (default: the solution's folder)")
 
     from . import bench
     bench.add_arguments(sub.add_parser("bench", help="compare solvers side by side"))
@@ -357,6 +365,26 @@ def cmd_plot(args) -> int:
     return EXIT_OK
 
 
+def cmd_verify(args) -> int:
+    """Every check of ``snapopt verify``; the report files are staged and moved in at the end."""
+    from . import verify
+    report = verify.run(args.solution, rate=args.rate, simulate=args.simulate, reference=args.reference)
+    src = Path(args.solution)
+    created = missing_dirs(args.out) if args.out else []
+    out = prepare_out(args.out or (src if src.is_dir() else src.parent))
+    stage = staging_dir(out, "verify")
+    try:
+        files = publish(verify.write(report, stage, "verify-reference" if args.reference else "verify"), out)
+    except BaseException:
+        remove_stage(stage)
+        remove_empty(created)
+        raise
+    remove_stage(stage)
+    print(verify.summary(report))
+    print(f"wrote {', '.join(f.name for f in files)} to {out}")
+    return EXIT_OK if report["passed"] else EXIT_INFEASIBLE
+
+
 def main(argv=None) -> int:
     try:
         args = build_parser().parse_args(argv)
@@ -366,7 +394,8 @@ def main(argv=None) -> int:
         if args.command == "bench":
             from . import bench
             return bench.run(args)
-        return {"solve": cmd_solve, "list": cmd_list, "check": cmd_check, "plot": cmd_plot}[args.command](args)
+        return {"solve": cmd_solve, "list": cmd_list, "check": cmd_check, "plot": cmd_plot,
+                "verify": cmd_verify}[args.command](args)
     except InputError as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_INPUT

@@ -191,7 +191,7 @@ def simulate(tr, rate: float):
         _check("sim_slip", float(slip[ks]), SLIP_TOL, "m", "largest horizontal slip of the stance sole (simulation)",
                t_s=float(ts[ks])),
         _check("sim_cop", float(err_in[k]), COP_TOL, "m",
-               "|measured centre of pressure - planned| (simulation, t_1..t_K-1; infinite where the sole is unloaded)",
+               "largest distance measured - planned centre of pressure (simulation, t_1..t_K-1; infinite where the sole is unloaded)",
                t_s=float(ts[k])),
         _check("sim_fall", 1.0 if fell else 0.0, 0.0, "1", "the robot fell (1) or not (0) (simulation)",
                **({"t_s": float(fell_at)} if fell else {})),

@@ -274,17 +274,17 @@ def inverse_dynamics(tr: Trajectory, mb: Multibody) -> tuple[list, dict]:
     hunit = "1 (h_C,y / scale)" if tr.band_kind == "normalized" else "kg m^2/s"
     checks = [
         _check("zmp_matched_rates", wm["max"], ZMP_MATCHED_TOL, "m",
-               "|ZMP_MuJoCo - ZMP_file| on the samples, matched rates", t_s=wm["t_s"]),
+               "largest ZMP difference MuJoCo - file on the samples, matched rates", t_s=wm["t_s"]),
         _check("zmp_central_differences", wc["max"], ZMP_CENTRAL_TOL, "m",
-               "|ZMP_MuJoCo - ZMP_file| on the samples, joint central differences", t_s=wc["t_s"]),
+               "largest ZMP difference MuJoCo - file on the samples, joint central differences", t_s=wc["t_s"]),
         _check("momentum_midpoint", hm["max"], tr.momentum_tol, hunit,
-               "|h_MuJoCo - h_file| / scale, MuJoCo at the midpoint state (h^k is the midpoint value)",
+               "largest h difference MuJoCo - file / scale, MuJoCo at the midpoint state (h^k is the midpoint value)",
                t_s=hm["t_s"]),
         _check("zmp_on_samples", float(np.max(out_z)), tr.zmp_tol, "m",
                "MuJoCo's ZMP (matched rates) beyond the foot on the interior samples",
                t_s=float(ti[int(np.argmax(out_z))])),
         _check("momentum_on_samples", float(np.max(out_h)), tr.momentum_tol, hunit,
-               "MuJoCo's |h_n| (midpoint state) beyond the band on the interior samples",
+               "MuJoCo's h_n (midpoint state) beyond the band on the interior samples",
                t_s=float(ti[int(np.argmax(out_h))])),
     ]
     info = {"momentum_at_sample_time": {**ha, "note": "h from MuJoCo at t_k with the forward-difference rate, "
@@ -318,7 +318,7 @@ def dense(tr: Trajectory, mb: Multibody, rate: float) -> tuple[list, dict]:
                f"ZMP beyond the foot between the samples (playback spline at {rate:g} Hz, t_1..t_K-1)",
                t_s=tz, zmp_m=zz),
         _check("dense_momentum", vh, DENSE_MOMENTUM_FRACTION * tr.band, hunit,
-               f"|h_n| beyond the band between the samples (playback spline at {rate:g} Hz, t_1..t_K-1)",
+               f"h_n beyond the band between the samples (playback spline at {rate:g} Hz, t_1..t_K-1)",
                t_s=th, h_n=hh),
     ]
     ez = at(ends, out_z) if ends.any() else (0.0, 0.0, 0.0, 0.0)
@@ -392,6 +392,20 @@ def markdown(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def summary(report: dict) -> str:
+    """A few lines for the terminal: the verdict and, for every failed check, why."""
+    lines = [f"verify {report['solution']} ({report['solver']}, {report['trajectory']}): "
+             + ("every check within its tolerance" if report["passed"] else f"{len(report['failed'])} check(s) fail")]
+    for c in report["checks"]:
+        if not c["passed"]:
+            where = f" at t = {c['t_s']:.3f} s" if "t_s" in c else ""
+            lines.append(f"  FAIL {c['name']}: {_fmt(c['value'], c['unit'])} > {_fmt(c['tolerance'], c['unit'])}"
+                         f"{where} ({c['what']})")
+    if "simulation" in report:
+        lines.append(f"  simulation: {report['simulation']['summary']}")
+    return "\n".join(lines)
+
+
 def write(report: dict, out, stem: str = "verify") -> list[Path]:
     """verify.json and verify.md (and the figures) into ``out``, atomically."""
     from .atomic import atomic_write_text
@@ -399,7 +413,7 @@ def write(report: dict, out, stem: str = "verify") -> list[Path]:
     out = Path(out)
     series = report.pop("_series", {})
     files = []
-    if "sim" in series:
+    if series:
         from .verify_plot import figures
         files += figures(report, series, out, stem)
     report["files"] = [f.name for f in files]
