@@ -201,6 +201,12 @@ def simulate(tr, rate: float):
     if tilt[kt] > TILT_TOL_DEG:
         why.append(f"the sole tips {tilt[kt]:.3g} deg (at t = {ts[kt]:.3f} s; the {'toe' if rec['tilt'][kt] > 0 else 'heel'} "
                    "stays down)")
+    if err_in[k] > COP_TOL:
+        zk = plan_zmp[k]
+        beyond = (f"; the plan's ZMP there is {(zk - model.toe) * 1000:.3g} mm beyond the toe" if zk > model.toe else
+                  f"; the plan's ZMP there is {(-model.heel - zk) * 1000:.3g} mm beyond the heel" if zk < -model.heel
+                  else "")
+        why.append(f"the centre of pressure is {err_in[k] * 1000:.3g} mm from the plan at t = {ts[k]:.3f} s{beyond}")
     if fell:
         why.append(f"the robot falls at t = {fell_at:.3f} s")
     summary = (f"sole tilt up to {tilt[kt]:.3g} deg, slip {slip[ks] * 1000:.3g} mm, lift {np.max(lift) * 1000:.3g} mm, "
