@@ -105,7 +105,8 @@ L, M, G = 1.0, 10.0, 9.81
 
 def _pendulum_file(tmp_path, coef, dt, upper):
     """One link of length L with a point mass M at its tip, q(t) a cubic polynomial (which the
-    not-a-knot playback spline reproduces exactly). The file's ZMP is eq. (7) with the central
+    not-a-knot spline reproduces exactly, and the snapopt playback too on t_1..t_K-1, since
+    eq. (19) is exact for a cubic). The file's ZMP is eq. (7) with the central
     differences of eq. (19), computed here from the closed-form positions."""
     t = np.arange(0, round(1 / dt) + 1) * dt
     q = np.polyval(coef, t)
@@ -136,7 +137,8 @@ def _exact_zmp(coef, ts):
     return ((az + G) * x - ax * z) / (az + G)
 
 
-def test_dense_grid_finds_a_crossing_between_samples(tmp_path):
+@pytest.mark.parametrize("playback", ["snapopt", "spline"])
+def test_dense_grid_finds_a_crossing_between_samples(tmp_path, playback):
     coef = np.array([0.0, -0.9, 0.45, 0.0])     # q = 0.45 t - 0.9 t^2: the ZMP peaks at t = 0.25
     dt = 0.1                                     # samples at 0.2 and 0.3, either side of the peak
     ts = np.arange(0, 1001) / 1000
@@ -144,7 +146,7 @@ def test_dense_grid_finds_a_crossing_between_samples(tmp_path):
     p, t, q = _pendulum_file(tmp_path, coef, dt, 1.0)
     upper = max(v for v in json.loads(p.read_text())["zmp"]["x"] if v is not None)   # the sampled peak
     p, t, q = _pendulum_file(tmp_path, coef, dt, upper)
-    c = checks(verify.run(p))
+    c = checks(verify.run(p, playback=playback))   # both playbacks reproduce a cubic q(t) on t_1..t_K-1
     assert c["zmp_on_samples"]["passed"], c["zmp_on_samples"]
     inner = (ts >= t[1]) & (ts <= t[-2])
     expected = float(np.max(exact[inner]) - upper)
@@ -163,6 +165,27 @@ def test_dense_grid_passes_when_the_bound_clears_the_peak(tmp_path):
     p, _, _ = _pendulum_file(tmp_path, coef, 0.1, upper)
     c = checks(verify.run(p))
     assert c["dense_zmp"]["passed"] and c["dense_zmp"]["value"] == 0.0
+
+
+# ---- the playbacks ----
+
+def test_snapopt_playback_interpolates_with_the_sampled_accelerations():
+    from snapopt.playback import MatchedCubic, velocity_jumps
+    rng = np.random.default_rng(0)
+    t = np.arange(21) * 0.05
+    q = np.cumsum(rng.normal(size=(21, 3)), axis=0) * 0.1
+    f = MatchedCubic(t, q)
+    assert np.allclose(f(t), q, atol=1e-12)
+    fd = (q[2:] - 2 * q[1:-1] + q[:-2]) / 0.05**2
+    assert np.allclose(f(t[1:-1], 2), fd, atol=1e-9)
+    # the rate is the derivative of the position (inside a segment), the acceleration that of the rate
+    ts = t[3] + np.array([0.01, 0.02, 0.03])
+    e = 1e-6
+    assert np.allclose((f(ts + e) - f(ts - e)) / (2 * e), f(ts, 1), atol=1e-6)
+    assert np.allclose((f(ts + e, 1) - f(ts - e, 1)) / (2 * e), f(ts, 2), atol=1e-5)
+    # the rate jumps at the samples by exactly velocity_jumps
+    jump = np.abs(f(t[1:-1] + 1e-9, 1) - f(t[1:-1] - 1e-9, 1))
+    assert np.allclose(jump, velocity_jumps(t, q), atol=1e-6)
 
 
 # ---- command line ----

@@ -97,6 +97,9 @@ def build_parser() -> argparse.ArgumentParser:
     vf.add_argument("--rate", type=float, default=1000.0, help="playback rate between the samples [Hz] (default 1000)")
     vf.add_argument("--simulate", action="store_true", help="also simulate the trajectory on a real foot")
     vf.add_argument("--reference", action="store_true", help="check the file's interpolated trajectory q_ref instead")
+    vf.add_argument("--playback", default="snapopt", choices=("snapopt", "spline"),
+                    help="interpolation between the samples: snapopt's documented playback (default) "
+                         "or a not-a-knot cubic spline")
     vf.add_argument("--out", default=None, help="output folder (default: the solution's folder)")
 
     from . import bench
@@ -368,7 +371,8 @@ def cmd_plot(args) -> int:
 def cmd_verify(args) -> int:
     """Every check of ``snapopt verify``; the report files are staged and moved in at the end."""
     from . import verify
-    report = verify.run(args.solution, rate=args.rate, simulate=args.simulate, reference=args.reference)
+    report = verify.run(args.solution, rate=args.rate, simulate=args.simulate, reference=args.reference,
+                        playback=args.playback)
     src = Path(args.solution)
     created = missing_dirs(args.out) if args.out else []
     out = prepare_out(args.out or (src if src.is_dir() else src.parent))

@@ -3,7 +3,7 @@
 The robot of the file's model table (snapopt/mjcf.py) stands on a box sole (mass
 ``FOOT_MASS_FRACTION`` of the robot, from -heel to toe, bottom face on the floor at O's
 height) with planar dofs (slide x, slide z, pitch about y) and real sole-floor contact
-(friction 1). The joints track the playback spline (snapopt/playback.py) with a
+(friction 1). The joints track the playback (snapopt/playback.py) with a
 computed-torque law (inverse-dynamics feed-forward and PD), the classical controller for a trajectory that comes with its own
 accelerations:
 
@@ -42,10 +42,10 @@ CONTACT_MIN_FRACTION = 0.05    # of the robot's weight: below, the sole counts a
 COP_WINDOW_S = 0.005
 
 
-def simulate(tr, rate: float):
-    """(checks, info, series) of the forward simulation of Trajectory ``tr``."""
+def simulate(tr, rate: float, kind: str = "snapopt"):
+    """(checks, info, series) of the forward simulation of Trajectory ``tr`` played back with ``kind``."""
     from . import mjcf
-    from .playback import spline
+    from .playback import playback
     from .verify import Multibody, _check
 
     model, g = tr.model, tr.gravity
@@ -64,7 +64,7 @@ def simulate(tr, rate: float):
     mass_ids = [m.body("mass:" + pm.name).id for pm in model.masses]
     w = np.array([pm.mass for pm in model.masses])
 
-    s = spline(tr.t, tr.q)
+    s = playback(tr.t, tr.q, kind)
     T = float(tr.t[-1])
     wn = 2 * math.pi * GAIN_HZ
     kp, kd = wn**2, 2 * wn
@@ -212,7 +212,7 @@ def simulate(tr, rate: float):
     summary = (f"sole tilt up to {tilt[kt]:.3g} deg, slip {slip[ks] * 1000:.3g} mm, lift {np.max(lift) * 1000:.3g} mm, "
                f"|CoP - planned| up to {err_in[k] * 1000:.3g} mm, joint tracking error up to "
                f"{math.degrees(max(rec['track'])):.3g} deg; " + ("; ".join(why) if why else "the robot stands"))
-    info = {"summary": summary, "foot_mass_kg": foot_mass, "timestep_s": TIMESTEP, "gain_hz": GAIN_HZ,
+    info = {"summary": summary, "playback": kind, "foot_mass_kg": foot_mass, "timestep_s": TIMESTEP, "gain_hz": GAIN_HZ,
             "controller": "inverse-dynamics feed-forward (fixed sole) + PD scaled by each joint's inertia, KP = w^2, KD = 2w",
             "fell": fell, "fall_time_s": fell_at, "max_abs_cop_minus_file_zmp_m": float(np.max(raw)),
             "max_tracking_error_deg": math.degrees(max(rec["track"])), "max_lift_m": float(np.max(lift))}

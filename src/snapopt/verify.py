@@ -18,8 +18,9 @@ snapopt's kinematics. Three groups of checks, each with a stated tolerance:
    (r x dr is the same for r^k, r^k+1 or their mean), so MuJoCo is evaluated at the
    midpoint state q = (q^k + q^k+1)/2, q' = (q^k+1 - q^k)/dt; the value at t_k itself
    is reported too (first-order off).
-2. **Between the samples.** The playback spline (snapopt/playback.py) at ``rate`` Hz, its
-   derivatives fed to ``mj_inverse`` and ``mj_subtreeVel``; the ZMP and h_n excursions
+2. **Between the samples.** A playback (snapopt/playback.py: by default snapopt's
+   documented one, or the not-a-knot spline) at ``rate`` Hz, its derivatives fed to
+   ``mj_inverse`` and ``mj_subtreeVel``; the ZMP and h_n excursions
    beyond the bounds on [t_1, t_K-1], where the criteria are imposed (the two end
    intervals are reported apart).
 3. **Forward simulation** (``simulate=True``, snapopt/simulate.py).
@@ -293,10 +294,10 @@ def inverse_dynamics(tr: Trajectory, mb: Multibody) -> tuple[list, dict]:
     return checks, {"info": info, "series": series}
 
 
-def dense(tr: Trajectory, mb: Multibody, rate: float) -> tuple[list, dict]:
-    """Checks of group 2: the playback spline at ``rate`` Hz."""
+def dense(tr: Trajectory, mb: Multibody, rate: float, kind: str = "snapopt") -> tuple[list, dict]:
+    """Checks of group 2: the playback ``kind`` (snapopt/playback.py) at ``rate`` Hz."""
     from .playback import resample
-    ts, q, qd, qa = resample(tr.t, tr.q, rate)
+    ts, q, qd, qa = resample(tr.t, tr.q, rate, kind)
     z = np.array([mb.zmp(*s) for s in zip(q, qd, qa)])
     h = np.array([mb.momentum(a, b) for a, b in zip(q, qd)])
     lo, hi = np.interp(ts, tr.t, tr.lower), np.interp(ts, tr.t, tr.upper)
@@ -313,32 +314,48 @@ def dense(tr: Trajectory, mb: Multibody, rate: float) -> tuple[list, dict]:
 
     vz, tz, zz, _ = at(inner, out_z)
     vh, th, _, hh = at(inner, out_h)
+    how = f"{kind} playback at {rate:g} Hz, t_1..t_K-1"
     checks = [
-        _check("dense_zmp", vz, DENSE_ZMP_TOL, "m",
-               f"ZMP beyond the foot between the samples (playback spline at {rate:g} Hz, t_1..t_K-1)",
-               t_s=tz, zmp_m=zz),
+        _check("dense_zmp", vz, DENSE_ZMP_TOL, "m", f"ZMP beyond the foot between the samples ({how})",
+               t_s=tz, zmp_m=zz, playback=kind),
         _check("dense_momentum", vh, DENSE_MOMENTUM_FRACTION * tr.band, hunit,
-               f"h_n beyond the band between the samples (playback spline at {rate:g} Hz, t_1..t_K-1)",
-               t_s=th, h_n=hh),
+               f"h_n beyond the band between the samples ({how})", t_s=th, h_n=hh, playback=kind),
     ]
     ez = at(ends, out_z) if ends.any() else (0.0, 0.0, 0.0, 0.0)
-    info = {"rate_hz": rate, "points": int(len(ts)),
+    info = {"playback": kind, "rate_hz": rate, "points": int(len(ts)),
             "end_intervals": {"note": "[t_0, t_1] and [t_K-1, t_K], where snapopt imposes nothing",
                               "max_zmp_excursion_m": ez[0], "t_s": ez[1]}}
     return checks, {"info": info, "series": {"t": ts, "zmp": z, "hn": h / tr.scale, "lower": lo, "upper": hi}}
 
 
-def run(path, rate: float = 1000.0, simulate: bool = False, reference: bool = False) -> dict:
-    """Every check on one solution.json; the report (a JSON-ready dict) with ``passed``."""
+def run(path, rate: float = 1000.0, simulate: bool = False, reference: bool = False,
+        playback: str = "snapopt") -> dict:
+    """Every check on one solution.json; the report (a JSON-ready dict) with ``passed``.
+
+    ``playback`` chooses the interpolation between the samples for the dense-grid checks and
+    the simulation (snapopt/playback.py); the other playback's excursions are reported too.
+    """
+    from .playback import PLAYBACKS, velocity_jumps
     if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
         raise InputError(f"--rate: expected a positive number of Hz, got {rate!r}")
+    if playback not in PLAYBACKS:
+        raise InputError(f"--playback: expected one of {', '.join(PLAYBACKS)}, got {playback!r}")
     tr = read(path, reference=reference)
     if rate * tr.dt < 1:
         raise InputError(f"--rate: {rate:g} Hz is coarser than the samples ({1 / tr.dt:g} Hz)")
     require_mujoco()
     mb = Multibody(tr.model, tr.gravity)
     id_checks, id_out = inverse_dynamics(tr, mb)
-    dn_checks, dn_out = dense(tr, mb, rate)
+    dn_checks, dn_out = dense(tr, mb, rate, playback)
+    other = next(k for k in PLAYBACKS if k != playback)
+    oc, _ = dense(tr, mb, rate, other)
+    dn_out["info"]["other_playback"] = {c["name"]: {k: c[k] for k in ("value", "tolerance", "unit", "t_s", "passed")}
+                                        | {"playback": other} for c in oc}
+    jumps = velocity_jumps(tr.t, tr.q)
+    kj = np.unravel_index(int(np.argmax(jumps)), jumps.shape)
+    dn_out["info"]["snapopt_playback_velocity_jump"] = {
+        "max_rad_s": float(jumps[kj]), "t_s": float(tr.t[kj[0] + 1]), "joint": tr.joints[kj[1]],
+        "note": "the snapopt playback's joint rate jumps at the samples by dt (2 a_k - a_k-1 - a_k+1) / 6"}
     report = {"schema": "snapopt.verify/1", "solution": str(tr.path), "solver": tr.solver,
               "trajectory": "q_ref (interpolated, unadapted)" if reference else "q (the solver's answer)",
               "model": tr.model.name, "samples": len(tr.t), "sample_time_s": tr.dt,
@@ -347,7 +364,7 @@ def run(path, rate: float = 1000.0, simulate: bool = False, reference: bool = Fa
     series = {"id": id_out["series"], "dense": dn_out["series"]}
     if simulate:
         from .simulate import simulate as sim
-        sim_checks, sim_info, sim_series = sim(tr, rate)
+        sim_checks, sim_info, sim_series = sim(tr, rate, playback)
         report["checks"] += sim_checks
         report["simulation"] = sim_info
         series["sim"] = sim_series
@@ -380,7 +397,15 @@ def markdown(report: dict) -> str:
         lines.append(f"| {c['name']} | {_fmt(c['value'], c['unit'])} | {_fmt(c['tolerance'], c['unit'])} | "
                      f"{where} | {'ok' if c['passed'] else '**FAIL**'} | {c['what']} |")
     m = report["inverse_dynamics"]["momentum_at_sample_time"]
-    lines += ["", f"- h from MuJoCo at t_k (not the midpoint) differs from the file by up to {m['max']:.3g} "
+    bs = report["between_samples"]
+    lines += ["", "Between the samples with the other playback (reported, not a check of this run):", ""]
+    for name, c in bs["other_playback"].items():
+        lines.append(f"- {name} ({c['playback']} playback): {_fmt(c['value'], c['unit'])} "
+                     f"(tolerance {_fmt(c['tolerance'], c['unit'])}, at t = {c['t_s']:.3f} s)")
+    j = bs["snapopt_playback_velocity_jump"]
+    lines.append(f"- the snapopt playback's joint rates jump at the samples by up to {j['max_rad_s']:.3g} rad/s "
+                 f"({j['joint']}, t = {j['t_s']:.3f} s)")
+    lines += [f"- h from MuJoCo at t_k (not the midpoint) differs from the file by up to {m['max']:.3g} "
               f"(at t = {m['t_s']:.3f} s): snapopt's h^k is the midpoint value.",
               f"- End intervals (nothing is imposed there): ZMP up to "
               f"{report['between_samples']['end_intervals']['max_zmp_excursion_m'] * 1000:.3g} mm beyond the foot."]
@@ -401,6 +426,10 @@ def summary(report: dict) -> str:
             where = f" at t = {c['t_s']:.3f} s" if "t_s" in c else ""
             lines.append(f"  FAIL {c['name']}: {_fmt(c['value'], c['unit'])} > {_fmt(c['tolerance'], c['unit'])}"
                          f"{where} ({c['what']})")
+    for name, c in report["between_samples"]["other_playback"].items():
+        if not c["passed"]:
+            lines.append(f"  note: with the {c['playback']} playback, {name} would be {_fmt(c['value'], c['unit'])} "
+                         f"(at t = {c['t_s']:.3f} s; tolerance {_fmt(c['tolerance'], c['unit'])})")
     if "simulation" in report:
         lines.append(f"  simulation: {report['simulation']['summary']}")
     return "\n".join(lines)

@@ -1,6 +1,6 @@
 """Figures of ``snapopt verify`` (matplotlib Agg, Pillow for the GIF), written atomically.
 
-``<stem>_zmp.png``: the file's ZMP on the samples, the playback spline's ZMP between them,
+``<stem>_zmp.png``: the file's ZMP on the samples, the playback's ZMP between them,
 the foot's bounds and, with a simulation, the measured centre of pressure against the
 planned one and the sole's tilt. ``<stem>_sim.gif`` (simulation only): the simulated robot
 beside the planned one, 25 frames per second of motion time.
@@ -32,7 +32,7 @@ def zmp_figure(report, series):
     dn, ident = series["dense"], series["id"]
     ax.plot(dn["t"], dn["upper"] * 100, color="C3", lw=1, label="toe bound")
     ax.plot(dn["t"], dn["lower"] * 100, color="C2", lw=1, label="heel bound")
-    ax.plot(dn["t"], dn["zmp"] * 100, color="0.55", lw=1, label="planned ZMP, playback spline (MuJoCo)")
+    ax.plot(dn["t"], dn["zmp"] * 100, color="0.55", lw=1, label=f"planned ZMP, {report['between_samples']['playback']} playback (MuJoCo)")
     ax.plot(ident["t"], ident["zmp_matched"] * 100, ".", ms=3, color="C0", label="planned ZMP on the samples (MuJoCo)")
     if sim:
         ax.plot(sim["t"], sim["plan_cop"] * 100, "--", color="C1", lw=1,
