@@ -403,8 +403,9 @@ def markdown(report: dict) -> str:
         lines.append(f"- {name} ({c['playback']} playback): {_fmt(c['value'], c['unit'])} "
                      f"(tolerance {_fmt(c['tolerance'], c['unit'])}, at t = {c['t_s']:.3f} s)")
     j = bs["snapopt_playback_velocity_jump"]
-    lines.append(f"- the snapopt playback's joint rates jump at the samples by up to {j['max_rad_s']:.3g} rad/s "
-                 f"({j['joint']}, t = {j['t_s']:.3f} s)")
+    lines += ["", "Notes:", "",
+              f"- the snapopt playback's joint rates jump at the samples by up to {j['max_rad_s']:.3g} rad/s "
+              f"({j['joint']}, t = {j['t_s']:.3f} s)"]
     lines += [f"- h from MuJoCo at t_k (not the midpoint) differs from the file by up to {m['max']:.3g} "
               f"(at t = {m['t_s']:.3f} s): snapopt's h^k is the midpoint value.",
               f"- End intervals (nothing is imposed there): ZMP up to "
