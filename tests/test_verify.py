@@ -1,7 +1,5 @@
 """snapopt verify: MuJoCo's physics against the files, between the samples, and in a simulation."""
-import copy
 import json
-import math
 import sys
 
 import numpy as np

@@ -3,19 +3,23 @@
 The robot of the file's model table (snapopt/mjcf.py) stands on a box sole (mass
 ``FOOT_MASS_FRACTION`` of the robot, from -heel to toe, bottom face on the floor at O's
 height) with planar dofs (slide x, slide z, pitch about y) and real sole-floor contact
-(friction 1). The joints track the playback (snapopt/playback.py) with a
-computed-torque law (inverse-dynamics feed-forward and PD), the classical controller for a trajectory that comes with its own
-accelerations:
+(friction 1). The joints track the playback (snapopt/playback.py) with a computed-torque
+law (inverse-dynamics feed-forward and PD) run at ``CONTROL_HZ``, its output held in
+between, the classical controller for a trajectory that comes with its own accelerations:
 
     tau = ID_fixed(q, q', q''_ref) + I_j (KP (q_ref - q) + KD (q'_ref - q'))
 
 where ID_fixed is MuJoCo's inverse dynamics of the model with the sole held fixed, at the
 measured joint state, I_j each joint's diagonal inertia at the start, and KP = w^2,
-KD = 2 w, w = 2 pi 10 Hz. As long as the foot stays flat
-this makes the joints follow the plan, and the floor must then carry the planned wrench:
+KD = 2 w, w = 2 pi 10 Hz. As long as the foot stays flat this makes the joints follow
+the plan, and the floor must then carry the planned wrench:
 the measured centre of pressure equals the planned ZMP (moved by the sole's own weight,
 which the plan does not have). Where the plan's ZMP leaves the foot, no contact force can
 supply that wrench and the sole tips about its heel or toe.
+
+MuJoCo scales a contact's stiffness by the effective mass it sees, here the light sole's:
+the stiff contact of snapopt/mjcf.py (0.5 ms time constant) and the 25 us step keep the
+sole flat under the ankle servo (at 20 ms and 0.25 ms it rocked and hopped).
 
 Measured: the sole's tilt (pitch) and slip (horizontal displacement), the centre of
 pressure from the contact forces, and a fall (tilt over ``FALL_TILT_DEG`` or the CM below
@@ -89,15 +93,17 @@ def simulate(tr, rate: float, kind: str = "snapopt"):
         d.ctrl[servo] = qdr
 
     # start with the sole loaded: the robot held in its first posture sinks into the floor
-    # (sole x and pitch pinned by a huge armature) for SETTLE_S, then starts from the plan's first posture and
-    # rates at the settled depth
+    # (sole x and pitch pinned by a huge armature) for SETTLE_S, then starts from the plan's
+    # first posture and rates at the settled depth
+    per_control = max(1, int(round(1.0 / (CONTROL_HZ * TIMESTEP))))
     d.qpos[qadr] = s(0.0)
     mj.mj_forward(m, d)
     pinned = [vbase[0], vbase[2]]
     m.dof_armature[pinned] = PIN_ARMATURE
     zero = np.zeros(len(qadr))
-    for _ in range(int(round(SETTLE_S / TIMESTEP))):
-        control(tr.q[0], zero, zero)
+    for i in range(int(round(SETTLE_S / TIMESTEP))):
+        if i % per_control == 0:
+            control(tr.q[0], zero, zero)
         mj.mj_step(m, d)
     m.dof_armature[pinned] = 0.0
     settled = d.qpos[base].copy()
@@ -108,7 +114,6 @@ def simulate(tr, rate: float, kind: str = "snapopt"):
     mj.mj_forward(m, d)
     steps = int(round(T / TIMESTEP))
     every = max(1, int(round(1.0 / (rate * TIMESTEP))))
-    per_control = max(1, int(round(1.0 / (CONTROL_HZ * TIMESTEP))))
     rec = {k: [] for k in ("t", "tilt", "slip", "lift", "moment", "fz", "cm_z", "track", "links")}
     force = np.zeros(6)
     fell_at = None
