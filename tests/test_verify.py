@@ -264,3 +264,14 @@ def test_cli_simulate_exit_codes(saved, tmp_path):
     assert main(["verify", str(saved["nlp"]), "--simulate", "--out", str(tmp_path / "a")]) == 0
     assert (tmp_path / "a" / "verify_sim.gif").is_file()
     assert main(["verify", str(saved["nlp"]), "--simulate", "--reference", "--out", str(tmp_path / "b")]) == 3
+
+
+def test_a_new_solve_removes_the_earlier_verify_report(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["solve", "--solver", "nlp", "--no-plots", "-q", "--out", str(out)]) == 0
+    assert main(["verify", str(out / "solution.json")]) == 0
+    assert (out / "verify.json").is_file() and (out / "verify_zmp.png").is_file()
+    capsys.readouterr()
+    assert main(["solve", "--solver", "nlp", "--no-plots", "--out", str(out)]) == 0
+    assert not (out / "verify.json").exists() and not (out / "verify_zmp.png").exists()
+    assert "verify.json" in capsys.readouterr().out      # the removal is reported

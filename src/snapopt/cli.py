@@ -219,6 +219,9 @@ def print_warnings(problem) -> None:
 
 OUTPUTS = ("solution.json", "trajectory.csv", "zmp.png", "momentum.png", "convergence.png",
            "stick.png", "animation.gif")
+# an earlier solution's `snapopt verify` reports: a new solve removes them with the figures
+VERIFY_OUTPUTS = tuple(f"{stem}{ext}" for stem in ("verify", "verify-reference")
+                       for ext in (".json", ".md", "_zmp.png", "_sim.gif"))
 
 
 def cmd_solve(args) -> int:
@@ -243,7 +246,8 @@ def cmd_solve(args) -> int:
         if not args.no_plots:
             files += snapopt.plot.report(sol, stage, animate=args.animate)
         files = publish(files, out)
-        stale = [out / n for n in OUTPUTS if n not in {f.name for f in files} and (out / n).exists()]
+        stale = [out / n for n in OUTPUTS + VERIFY_OUTPUTS
+                 if n not in {f.name for f in files} and (out / n).exists()]
         for f in stale:   # an earlier run's figures must not pass for this run's
             f.unlink()
     except BaseException:
