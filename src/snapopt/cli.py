@@ -1,4 +1,4 @@
-"""The ``snapopt`` command: solve, list, check, plot, bench, cache, import-urdf, sweep.
+"""The ``snapopt`` command: solve, list, check, plot, verify, bench, cache, import-urdf, sweep.
 
 Exit codes: 0 feasible; 3 the solver ended without a feasible trajectory (files still
 written); 2 bad input or usage (one line naming the file and field; nothing written);
@@ -13,6 +13,7 @@ import warnings
 from pathlib import Path
 
 from .errors import InputError, one_line
+from .atomic import publish, remove_stage, staging_dir
 from .workflow import (flag_options, load_problem, make_problem, missing_dirs, prepare_out,
                        print_warnings, remove_empty, resolve_ref, solver_flags, write_solution)
 
@@ -153,6 +154,18 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--out", default=None, help="output folder (default: the solution's folder)")
     pl.add_argument("--animate", action="store_true")
     pl.add_argument("--show", action="store_true")
+
+    vf = sub.add_parser("verify", help="check a solution's physics in MuJoCo: on the samples, between them, "
+                                       "and in a simulation (needs snapopt[sim])")
+    vf.add_argument("solution")
+    vf.add_argument("--rate", type=float, default=1000.0, help="playback rate between the samples [Hz] (default 1000)")
+    vf.add_argument("--simulate", action="store_true", help="also simulate the trajectory on a real foot")
+    vf.add_argument("--reference", action="store_true", help="check the file's interpolated trajectory q_ref instead")
+    vf.add_argument("--playback", default="snapopt", choices=("snapopt", "spline"),
+                    help="interpolation between the samples: snapopt's documented playback (default) "
+                         "or a not-a-knot cubic spline")
+    vf.add_argument("--out", default=None, help="output folder (default: the solution's folder)")
+
 
     _bench_arguments(sub.add_parser("bench", help="compare solvers side by side"), names, flags)
 
@@ -548,6 +561,27 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
     print(f"warning: {message}", file=sys.stderr if file is None else file)
 
 
+def cmd_verify(args) -> int:
+    """Every check of ``snapopt verify``; the report files are staged and moved in at the end."""
+    from . import verify
+    report = verify.run(args.solution, rate=args.rate, simulate=args.simulate, reference=args.reference,
+                        playback=args.playback)
+    src = Path(args.solution)
+    created = missing_dirs(args.out) if args.out else []
+    out = prepare_out(args.out or (src if src.is_dir() else src.parent))
+    stage = staging_dir(out, "verify")
+    try:
+        files = publish(verify.write(report, stage, "verify-reference" if args.reference else "verify"), out)
+    except BaseException:
+        remove_stage(stage)
+        remove_empty(created)
+        raise
+    remove_stage(stage)
+    print(verify.summary(report))
+    print(f"wrote {', '.join(f.name for f in files)} to {out}")
+    return EXIT_OK if report["passed"] else EXIT_INFEASIBLE
+
+
 def main(argv=None) -> int:
     shown = warnings.showwarning
     warnings.showwarning = _one_line_warning   # a library warning (e.g. a broken plugin) is one line
@@ -565,7 +599,7 @@ def _main(argv=None) -> int:
             return EXIT_INPUT
         return {"solve": cmd_solve, "list": cmd_list, "check": cmd_check, "plot": cmd_plot,
                 "bench": cmd_bench, "cache": cmd_cache, "import-urdf": cmd_import_urdf,
-                "sweep": cmd_sweep}[args.command](args)
+                "sweep": cmd_sweep, "verify": cmd_verify}[args.command](args)
     except InputError as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_INPUT

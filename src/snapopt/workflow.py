@@ -14,6 +14,9 @@ from .errors import InputError
 
 OUTPUTS = ("solution.json", "trajectory.csv", "zmp.png", "momentum.png", "convergence.png",
            "stick.png", "animation.gif", "online.png")
+# snapopt verify's reports about a solution in the same folder: stale once it is solved again
+VERIFY_OUTPUTS = tuple(f"{stem}{ext}" for stem in ("verify", "verify-reference")
+                       for ext in (".json", ".md", "_zmp.png", "_sim.gif"))
 
 
 def prepare_out(path, flag: str = "--out") -> Path:
@@ -173,7 +176,8 @@ def write_solution(sol, out: Path, plots: bool = True, animate: bool = False, fi
             files += plot.report(sol, stage, animate=animate)
             files += [f(sol, stage) for f in figures]
         files = publish(files, out)
-        stale = [out / n for n in OUTPUTS if n not in {f.name for f in files} and (out / n).exists()]
+        stale = [out / n for n in OUTPUTS + VERIFY_OUTPUTS
+                 if n not in {f.name for f in files} and (out / n).exists()]
         for f in stale:   # an earlier run's figures must not pass for this run's
             f.unlink()
     except BaseException:
@@ -184,6 +188,6 @@ def write_solution(sol, out: Path, plots: bool = True, animate: bool = False, fi
     return files, stale
 
 
-__all__ = ["OUTPUTS", "SolverFlag", "check_sample_time", "flag_options", "load_problem", "make_problem",
+__all__ = ["OUTPUTS", "VERIFY_OUTPUTS", "SolverFlag", "check_sample_time", "flag_options", "load_problem", "make_problem",
            "missing_dirs", "prepare_out", "print_warnings", "remove_empty", "resolve_ref", "solver_flags",
            "write_solution"]
