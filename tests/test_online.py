@@ -266,6 +266,10 @@ def test_cli_online_writes_the_stitched_solution_and_the_figure(tmp_path):
     assert d["solver"] == "online-nlp" and d["feasible"] is True
     assert d["info"]["online"]["window_s"] == pytest.approx(0.6) and len(d["history"]) == 10
     assert (out / "online.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # redrawn from the file alone
+    assert main(["plot", str(out / "solution.json"), "--out", str(tmp_path / "figs")]) == 0
+    assert (tmp_path / "figs" / "online.png").stat().st_size > 0
+    assert snapopt.online.Planner is Planner
 
 
 @pytest.mark.slow

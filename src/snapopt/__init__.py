@@ -21,7 +21,7 @@ _EXPORTS = {
     "available_solvers": ("solvers.registry", "available"),
 }
 _SUBMODULES = ("atomic", "bench", "cli", "errors", "evaluate", "formulation", "model", "motion",
-               "physics", "plot", "problem", "solution", "solvers", "tomlio")
+               "online", "online_plot", "physics", "plot", "problem", "solution", "solvers", "tomlio")
 __all__ = ["InputError", "Model", "Motion", "Problem", "Solution", "available_solvers",
            "load_model", "load_motion", "load_solution", "plot", "register", "solve"]
 

@@ -382,6 +382,9 @@ def cmd_plot(args) -> int:
     src = Path(args.solution)
     out = prepare_out(args.out or (src if src.is_dir() else src.parent))
     files = snapopt.plot.report(sol, out, animate=args.animate, show=args.show)
+    if "online" in sol.info:      # a stitched online solve: its segment-time figure too
+        from .online_plot import save_online_figure
+        files.append(save_online_figure(sol, out))
     print(f"wrote {', '.join(f.name for f in files)} to {out}")
     return EXIT_OK
 
