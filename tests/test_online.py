@@ -320,3 +320,17 @@ def _register_crash():
         raise RuntimeError("boom")
     snapopt.register("toy-crash-online", crash)
     return True
+
+
+@pytest.mark.slow
+def test_bench_online_flag(tmp_path):
+    from snapopt.cli import main
+    out = tmp_path / "b"
+    assert main(["bench", "--quick", "--solvers", "qp", "--family", "0", "--sample-times", "0.02", "--online",
+                 "--out", str(out), "-q"]) == 0
+    d = json.loads((out / "bench.json").read_text())
+    (row,) = d["online"]
+    assert row["solver"] == "qp" and row["segments"] == 10 and row["feasible"] is True
+    head = d["head_to_head"]["summary"][0]
+    assert row["offline_objective"] == pytest.approx(head["objective"])
+    assert "### Online: receding horizon" in (out / "bench.md").read_text()
