@@ -392,6 +392,10 @@ class Planner:
             notes.append(f"{misses} of {len(segs)} segments missed the {self.commit_s:g} s deadline")
         if falls:
             notes.append(f"{falls} of {len(segs)} windows rejected (previous plan's tail kept)")
+        n_meas = sum(s.measured for s in segs)
+        if n_meas and not perturbations:
+            notes.append(f"{n_meas} of {len(segs)} segments started from a measured state (the executed "
+                         f"trajectory holds it)")
         if perturbations:
             notes.append("perturbed at " + ", ".join(f"{x['time_s']:.3f} s ({x['joint']} {x['degrees']:+g} deg "
                                                      f"{x['kind']})" for x in perturbations))
