@@ -169,6 +169,12 @@ def test_measured_state_closes_the_loop(walk_problem):
         planner.step({"q": q})
     with pytest.raises(InputError, match="measured_state: q: expected 9 finite angles"):
         planner.step(State(q=np.zeros(3), q_prev=np.zeros(3)))
+    far = q.copy()
+    far[1] = p.limits[1, 1] + 0.1
+    before = planner.executed.copy()
+    with pytest.raises(InputError, match="measured_state: q: joint knee_st at .* outside its limits"):
+        planner.step({"q": far, "q_prev": q})
+    assert np.array_equal(planner.executed, before)      # a rejected state changes nothing
 
 
 def test_two_degree_push_is_feasible_again_within_two_segments(walk_problem):

@@ -156,9 +156,9 @@ class Planner:
     """A receding-horizon planner over ``problem``: windows of ``window`` s re-solved with
     backend ``solver`` every ``commit`` s (both rounded to whole samples of the grid).
 
-    ``prepare`` solves the first window once at construction (the segment "computed in
-    advance" of the paper's §5), so that no step pays the backend's one-off build; its
-    time is ``prepare_time_s``. ``warm``: start each window from the current plan (the NLP
+    ``prepare`` solves the first window, and once each shorter window of the end of the
+    motion, at construction (the segment "computed in advance" of the paper's §5), so that
+    no step pays a backend's one-off build; its time is ``prepare_time_s``. ``warm``: start each window from the current plan (the NLP
     also from the last window's multipliers, shifted; the iterative scheme and the QP take
     it as ``q0``; another backend starts where it starts), else from the reference.
     ``solver_options`` go to the backend unchanged.
@@ -221,9 +221,9 @@ class Planner:
             c = self._next_commit(c)
         return out
 
-    def _guess(self, win: Problem) -> Solution | np.ndarray:
-        """The starting point: the current plan over the window (the previous window's answer
-        shifted onto the new one, the reference beyond it), in the form the backend takes."""
+    def _guess(self, win: Problem) -> np.ndarray:
+        """The starting point [win.K+1, n]: the current plan over the window (the previous
+        window's answer shifted onto the new one, the reference beyond it)."""
         k0 = win.offset
         q0 = np.clip(self.plan[k0:k0 + win.K + 1], win.q_lower, win.q_upper)
         return q0
@@ -328,6 +328,12 @@ class Planner:
             if v.shape != (p.n,) or not np.all(np.isfinite(v)):
                 raise InputError(f"online: measured_state: {name}: expected {p.n} finite angles (rad), "
                                  f"got shape {v.shape}")
+            bad = np.flatnonzero((v < p.limits[:, 0]) | (v > p.limits[:, 1]))
+            if bad.size:
+                j = bad[0]
+                raise InputError(f"online: measured_state: {name}: joint {p.joints[j]} at "
+                                 f"{math.degrees(v[j]):.3f} deg is outside its limits "
+                                 f"[{math.degrees(p.limits[j, 0]):g}, {math.degrees(p.limits[j, 1]):g}] deg")
         return State(np.asarray(s.q, float), np.asarray(s.q_prev, float))
 
     def run(self, perturb=()) -> Solution:
