@@ -21,9 +21,10 @@ _EXPORTS = {
     "available_solvers": ("solvers.registry", "available"),
 }
 _SUBMODULES = ("atomic", "bench", "cli", "errors", "evaluate", "formulation", "model", "motion",
-               "online", "online_plot", "physics", "plot", "problem", "solution", "solvers", "tomlio")
+               "physics", "plot", "problem", "solution", "solvers", "tomlio")
 __all__ = ["InputError", "Model", "Motion", "Problem", "Solution", "available_solvers",
            "load_model", "load_motion", "load_solution", "plot", "register", "solve"]
+_SUBMODULES += ("online", "online_plot")   # the receding-horizon planner and its figure
 
 
 def __getattr__(name):
