@@ -26,6 +26,16 @@ def walk_nlp(walk_problem):
     return snapopt.solve(walk_problem, solver="nlp")
 
 
+@pytest.fixture
+def register(monkeypatch):
+    """snapopt.register for this test only: the registry is restored afterwards (a toy
+    backend must not show up in other tests' lists of solvers)."""
+    from snapopt.solvers import registry
+    monkeypatch.setattr(registry, "_BACKENDS", dict(registry._BACKENDS))
+    monkeypatch.setattr(registry, "_LOADED", dict(registry._LOADED))
+    return snapopt.register
+
+
 # ---------------------------------------------------------------- Problem bounds
 
 def test_default_bounds_are_the_limits_at_every_sample(walk_problem):
@@ -215,9 +225,9 @@ def _toy(fail_calls=(), slow_calls=(), sleep=0.0):
     return solve, calls
 
 
-def test_failed_window_keeps_the_previous_plans_tail(walk_problem):
+def test_failed_window_keeps_the_previous_plans_tail(walk_problem, register):
     solve, calls = _toy(fail_calls=(6 + 3,))    # 6 prepare solves (one per window length), then step 3 fails
-    snapopt.register("toy-fail", solve)
+    register("toy-fail", solve)
     planner = Planner(walk_problem, solver="toy-fail")
     assert len(calls) == len(set(planner.window_lengths())) == 6
     sol = planner.run()
@@ -231,9 +241,9 @@ def test_failed_window_keeps_the_previous_plans_tail(walk_problem):
     assert all(s.solution.feasible for s in planner.segments[4:])
 
 
-def test_deadline_counter(walk_problem):
+def test_deadline_counter(walk_problem, register):
     solve, calls = _toy(slow_calls=(6 + 2, 6 + 5), sleep=0.15)   # two steps sleep past the 0.1 s commit
-    snapopt.register("toy-slow", solve)
+    register("toy-slow", solve)
     planner = Planner(walk_problem, solver="toy-slow")
     sol = planner.run()
     assert planner.segments[2].deadline_missed and planner.segments[5].deadline_missed
@@ -308,7 +318,7 @@ def test_cli_online_bad_input(tmp_path, capsys, args, msg):
     assert not out.exists()
 
 
-def test_bench_online_row(walk_problem, walk_nlp):
+def test_bench_online_row(walk_problem, walk_nlp, register):
     from snapopt.bench import online_markdown, online_row
     row = online_row(walk_problem, "nlp", offline_objective=walk_nlp.metrics["objective"])
     assert row["feasible"] and row["segments"] == 10 and row["fallbacks"] == 0
@@ -317,15 +327,12 @@ def test_bench_online_row(walk_problem, walk_nlp):
     assert abs(row["objective_gap"]) < 0.02
     lines = online_markdown([row])
     assert lines[-1].startswith("| nlp | 0.6 | 0.1 | 10 |")
-    bad = online_row(walk_problem, "toy-crash-online", offline_objective=1.0) if _register_crash() else None
-    assert bad["feasible"] is False and "RuntimeError: boom" in bad["message"]
 
-
-def _register_crash():
     def crash(problem, **options):
         raise RuntimeError("boom")
-    snapopt.register("toy-crash-online", crash)
-    return True
+    register("toy-crash-online", crash)
+    bad = online_row(walk_problem, "toy-crash-online", offline_objective=1.0)
+    assert bad["feasible"] is False and "RuntimeError: boom" in bad["message"]
 
 
 @pytest.mark.slow
