@@ -26,6 +26,21 @@ def walk_nlp(walk_problem):
     return snapopt.solve(walk_problem, solver="nlp")
 
 
+@pytest.fixture(autouse=True)
+def _no_leaked_backends():
+    """The toy backends a test registers are removed after it, so that no other test's
+    list of solvers names them."""
+    from snapopt.solvers import registry
+    before = set(registry.available())
+    yield
+    for name in set(registry.available()) - before:
+        if hasattr(registry, "unregister"):
+            registry.unregister(name)
+        else:
+            registry._BACKENDS.pop(name, None)
+            registry._LOADED.pop(name, None)
+
+
 @pytest.fixture
 def register(monkeypatch):
     """snapopt.register for this test only: the registry is restored afterwards (a toy
