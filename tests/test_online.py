@@ -41,16 +41,6 @@ def _no_leaked_backends():
             registry._LOADED.pop(name, None)
 
 
-@pytest.fixture
-def register(monkeypatch):
-    """snapopt.register for this test only: the registry is restored afterwards (a toy
-    backend must not show up in other tests' lists of solvers)."""
-    from snapopt.solvers import registry
-    monkeypatch.setattr(registry, "_BACKENDS", dict(registry._BACKENDS))
-    monkeypatch.setattr(registry, "_LOADED", dict(registry._LOADED))
-    return snapopt.register
-
-
 # ---------------------------------------------------------------- Problem bounds
 
 def test_default_bounds_are_the_limits_at_every_sample(walk_problem):
@@ -240,9 +230,9 @@ def _toy(fail_calls=(), slow_calls=(), sleep=0.0):
     return solve, calls
 
 
-def test_failed_window_keeps_the_previous_plans_tail(walk_problem, register):
+def test_failed_window_keeps_the_previous_plans_tail(walk_problem):
     solve, calls = _toy(fail_calls=(6 + 3,))    # 6 prepare solves (one per window length), then step 3 fails
-    register("toy-fail", solve)
+    snapopt.register("toy-fail", solve)
     planner = Planner(walk_problem, solver="toy-fail")
     assert len(calls) == len(set(planner.window_lengths())) == 6
     sol = planner.run()
@@ -256,9 +246,9 @@ def test_failed_window_keeps_the_previous_plans_tail(walk_problem, register):
     assert all(s.solution.feasible for s in planner.segments[4:])
 
 
-def test_deadline_counter(walk_problem, register):
+def test_deadline_counter(walk_problem):
     solve, calls = _toy(slow_calls=(6 + 2, 6 + 5), sleep=0.15)   # two steps sleep past the 0.1 s commit
-    register("toy-slow", solve)
+    snapopt.register("toy-slow", solve)
     planner = Planner(walk_problem, solver="toy-slow")
     sol = planner.run()
     assert planner.segments[2].deadline_missed and planner.segments[5].deadline_missed
@@ -333,23 +323,6 @@ def test_cli_online_bad_input(tmp_path, capsys, args, msg):
     assert not out.exists()
 
 
-def test_bench_online_row(walk_problem, walk_nlp, register):
-    from snapopt.bench import online_markdown, online_row
-    row = online_row(walk_problem, "nlp", offline_objective=walk_nlp.metrics["objective"])
-    assert row["feasible"] and row["segments"] == 10 and row["fallbacks"] == 0
-    assert row["max_step_s"] >= row["median_step_s"] > 0
-    assert row["objective_gap"] == pytest.approx(row["objective"] / walk_nlp.metrics["objective"] - 1)
-    assert abs(row["objective_gap"]) < 0.02
-    lines = online_markdown([row])
-    assert lines[-1].startswith("| nlp | 0.6 | 0.1 | 10 |")
-
-    def crash(problem, **options):
-        raise RuntimeError("boom")
-    register("toy-crash-online", crash)
-    bad = online_row(walk_problem, "toy-crash-online", offline_objective=1.0)
-    assert bad["feasible"] is False and "RuntimeError: boom" in bad["message"]
-
-
 @pytest.mark.slow
 def test_bench_online_flag(tmp_path):
     from snapopt.cli import main
@@ -362,3 +335,23 @@ def test_bench_online_flag(tmp_path):
     head = d["head_to_head"]["summary"][0]
     assert row["offline_objective"] == pytest.approx(head["objective"])
     assert "### Online: receding horizon" in (out / "bench.md").read_text()
+
+
+def test_bench_online_row(walk_problem, walk_nlp):
+    from snapopt.bench import online_markdown, online_row
+    row = online_row(walk_problem, "nlp", offline_objective=walk_nlp.metrics["objective"])
+    assert row["feasible"] and row["segments"] == 10 and row["fallbacks"] == 0
+    assert row["max_step_s"] >= row["median_step_s"] > 0
+    assert row["objective_gap"] == pytest.approx(row["objective"] / walk_nlp.metrics["objective"] - 1)
+    assert abs(row["objective_gap"]) < 0.02
+    lines = online_markdown([row])
+    assert lines[-1].startswith("| nlp | 0.6 | 0.1 | 10 |")
+    bad = online_row(walk_problem, "toy-crash-online", offline_objective=1.0) if _register_crash() else None
+    assert bad["feasible"] is False and "RuntimeError: boom" in bad["message"]
+
+
+def _register_crash():
+    def crash(problem, **options):
+        raise RuntimeError("boom")
+    snapopt.register("toy-crash-online", crash)
+    return True
