@@ -26,6 +26,21 @@ def walk_nlp(walk_problem):
     return snapopt.solve(walk_problem, solver="nlp")
 
 
+@pytest.fixture(autouse=True)
+def _no_leaked_backends():
+    """The toy backends a test registers are removed after it, so that no other test's
+    list of solvers names them."""
+    from snapopt.solvers import registry
+    before = set(registry.available())
+    yield
+    for name in set(registry.available()) - before:
+        if hasattr(registry, "unregister"):
+            registry.unregister(name)
+        else:
+            registry._BACKENDS.pop(name, None)
+            registry._LOADED.pop(name, None)
+
+
 # ---------------------------------------------------------------- Problem bounds
 
 def test_default_bounds_are_the_limits_at_every_sample(walk_problem):
@@ -169,6 +184,12 @@ def test_measured_state_closes_the_loop(walk_problem):
         planner.step({"q": q})
     with pytest.raises(InputError, match="measured_state: q: expected 9 finite angles"):
         planner.step(State(q=np.zeros(3), q_prev=np.zeros(3)))
+    far = q.copy()
+    far[1] = p.limits[1, 1] + 0.1
+    before = planner.executed.copy()
+    with pytest.raises(InputError, match="measured_state: q: joint knee_st at .* outside its limits"):
+        planner.step({"q": far, "q_prev": q})
+    assert np.array_equal(planner.executed, before)      # a rejected state changes nothing
 
 
 def test_two_degree_push_is_feasible_again_within_two_segments(walk_problem):
@@ -277,6 +298,10 @@ def test_cli_online_writes_the_stitched_solution_and_the_figure(tmp_path):
     assert d["solver"] == "online-nlp" and d["feasible"] is True
     assert d["info"]["online"]["window_s"] == pytest.approx(0.6) and len(d["history"]) == 10
     assert (out / "online.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # redrawn from the file alone
+    assert main(["plot", str(out / "solution.json"), "--out", str(tmp_path / "figs")]) == 0
+    assert (tmp_path / "figs" / "online.png").stat().st_size > 0
+    assert snapopt.online.Planner is Planner
 
 
 @pytest.mark.slow
@@ -307,6 +332,20 @@ def test_cli_online_bad_input(tmp_path, capsys, args, msg):
     err = capsys.readouterr().err
     assert msg in err and len(err.strip().splitlines()) == 1
     assert not out.exists()
+
+
+@pytest.mark.slow
+def test_bench_online_flag(tmp_path):
+    from snapopt.cli import main
+    out = tmp_path / "b"
+    assert main(["bench", "--quick", "--solvers", "qp", "--family", "0", "--sample-times", "0.02", "--online",
+                 "--out", str(out), "-q"]) == 0
+    d = json.loads((out / "bench.json").read_text())
+    (row,) = d["online"]
+    assert row["solver"] == "qp" and row["segments"] == 10 and row["feasible"] is True
+    head = d["head_to_head"]["summary"][0]
+    assert row["offline_objective"] == pytest.approx(head["objective"])
+    assert "### Online: receding horizon" in (out / "bench.md").read_text()
 
 
 def test_bench_online_row(walk_problem, walk_nlp):

@@ -26,6 +26,7 @@ _SUBMODULES = ("atomic", "bench", "cli", "errors", "evaluate", "formulation", "m
                "mjcf", "playback", "simulate", "verify", "verify_plot")
 __all__ = ["InputError", "Model", "Motion", "Problem", "Solution", "available_solvers",
            "load_model", "load_motion", "load_solution", "plot", "register", "solve"]
+_SUBMODULES += ("online", "online_plot")   # the receding-horizon planner and its figure
 
 
 def __getattr__(name):
