@@ -45,7 +45,41 @@ class Formulation:
         n, K, N = pb.n, pb.K, len(pb.w)
         self.n, self.K, self.N = n, K, N
         self.nx = n * (K - 1)
-        fns = physics.casadi_functions(pb.model)
+        self._pb = pb
+        self._fns = physics.casadi_functions(pb.model)
+        self._whole = None
+        self.ng_per = NG_PER
+        self.lbg = np.tile([0.0, 0.0, -1.0, -ANKLE_BOX_MM, -ANKLE_BOX_MM, FZ_MIN], K - 1)
+        self.ubg = np.tile([BIG, BIG, 1.0, ANKLE_BOX_MM, ANKLE_BOX_MM, BIG], K - 1)
+        self.lbx = np.tile(pb.limits[:, 0], K - 1)
+        self.ubx = np.tile(pb.limits[:, 1], K - 1)
+        # p = [q_ref (n (K+1)); lo (K-1); hi (K-1); band; ankle_ref (2 (K-1)); dt]
+        self.n_p = n * (K + 1) + 4 * (K - 1) + 2
+        self.stage = _stage_function(pb, self._fns)
+
+    # The whole-trajectory expressions x, p, f, g are built on first use only: the backends
+    # work from ``stage`` mapped over the samples, and at K = 10 000 these SX graphs take
+    # seconds and hundreds of MB.
+    @property
+    def x(self):
+        return self._build_whole()[0]
+
+    @property
+    def p(self):
+        return self._build_whole()[1]
+
+    @property
+    def f(self):
+        return self._build_whole()[2]
+
+    @property
+    def g(self):
+        return self._build_whole()[3]
+
+    def _build_whole(self):
+        if self._whole is not None:
+            return self._whole
+        pb, fns, n, K = self._pb, self._fns, self.n, self.K
         x = ca.SX.sym("theta", self.nx)
         qref = ca.SX.sym("q_ref", n, K + 1)
         lo = ca.SX.sym("zmp_lower", 1, K - 1)
@@ -60,17 +94,12 @@ class Formulation:
         h = fns["hc"].map(K - 1)(X[:, 1:-1], X[:, 2:], Z[:, 1:-1], Z[:, 2:], dt)
         # interleave per sample: [zmp_lo, zmp_hi, h, ankle_x, ankle_z, F_z] for k = 1..K-1
         G = _constraints(pb, Fz, mMy, h, A[:, 1:-1], lo, hi, band, aref)
-        self.ng_per = NG_PER
         g = ca.reshape(G, -1, 1)
         f = _objective(pb, Q[:, :-2], Q[:, 1:-1], Q[:, 2:], qref[:, 1:-1], dt)
-        self.x, self.g, self.f = x, g, f
-        self.p = ca.vertcat(ca.reshape(qref, -1, 1), lo.T, hi.T, band, ca.reshape(aref, -1, 1), dt)
-        self.lbg = np.tile([0.0, 0.0, -1.0, -ANKLE_BOX_MM, -ANKLE_BOX_MM, FZ_MIN], K - 1)
-        self.ubg = np.tile([BIG, BIG, 1.0, ANKLE_BOX_MM, ANKLE_BOX_MM, BIG], K - 1)
-        self.lbx = np.tile(pb.limits[:, 0], K - 1)
-        self.ubx = np.tile(pb.limits[:, 1], K - 1)
-        self.n_p = int(self.p.shape[0])
-        self.stage = _stage_function(pb, fns)
+        p = ca.vertcat(ca.reshape(qref, -1, 1), lo.T, hi.T, band, ca.reshape(aref, -1, 1), dt)
+        assert p.shape[0] == self.n_p
+        self._whole = (x, p, f, g)
+        return self._whole
 
     # ---- symbolic helpers (work on SX, MX or numbers) ----
     def unpack(self, p):

@@ -53,7 +53,7 @@ from ..problem import Problem
 from ..solution import Solution
 from . import compiled
 from .cache import ShapeCache
-from .stagemap import StageMap
+from .stagemap import StageMap, objective_hessian
 
 # ---- SQP constants (docs/backend-qp.md) ----
 MAX_ITER = 100            # SQP iterations
@@ -128,18 +128,15 @@ def _build(problem: Problem) -> _Built:
     global BUILD_COUNT
     t0 = time.perf_counter()
     F = Formulation(problem)
-    x, p, f = F.x, F.p, F.f
     nx, ng = F.nx, NG_PER * (F.K - 1)
     # g, J, f and grad f from the per-sample derivatives (compiled to C when a compiler works,
     # compiled.py), mapped over the samples (stagemap.py), as in the nlp backend
     stage_fns, report = compiled.stage_functions(problem, F.stage, NG_PER)
     S = StageMap(F, stage_fns, NG_PER)
-    Hu = ca.triu(ca.hessian(f, x)[0])
-    if ca.depends_on(Hu, x):   # f is quadratic by construction (formulation.py)
-        raise RuntimeError("qp: the objective's Hessian depends on x; the SQP needs a quadratic f")
-    Jsp, Hsp = S.spJ, Hu.sparsity()
+    # the constant Hessian of f, from the per-sample f_k (f is quadratic by construction)
+    Hsp, hess = objective_hessian(F)
+    Jsp = S.spJ
     evalf = ca.Function("qp_eval", [S.X, S.P], [S.g_jac, S.Jnz, S.f_grad, S.grad])
-    hess = ca.Function("qp_hess", [p], [Hu.get_nz(False, ca.Slice())])
     J_row = np.array(Jsp.row(), dtype=np.int64)
     J_colind = np.array(Jsp.colind(), dtype=np.int64)
     # A = [J sigma; I 0; 0 I], rows: constraints (ng), box on d (nx), box on s (ng).

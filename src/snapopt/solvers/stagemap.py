@@ -70,10 +70,7 @@ class StageMap:
             if m > 1 else gr[n:2 * n, :]
         self.f_grad, self.grad = ca.sum2(fk2), ca.reshape(full, -1, 1)
 
-        def var(k, c):  # column c of stage k (sample k+1) -> global variable, -1 at samples 0, K
-            s = k + c // n
-            return np.where((s >= 1) & (s <= K - 1), (s - 1) * n + c % n, -1)
-
+        var = _var(n, K)
         jac, hess = fns["jac"], fns["hess"]
         self.spJ, AJ = scatter(jac.sparsity_out(1), m, (ng_per * m, F.nx), lambda k, r: k * ng_per + r, var, False)
         self.spH, AH = scatter(hess.sparsity_out(0), m, (F.nx, F.nx), var, var, True)
@@ -83,3 +80,30 @@ class StageMap:
         self.J = ca.MX(self.spJ, self.Jnz)
         Hloc = hess.map(m, *par)(*args, self.SIG, ca.reshape(self.LAM, ng_per, m))
         self.H = ca.MX(self.spH, ca.mtimes(AH, Hloc.nz[:]))
+
+
+def _var(n, K):
+    def var(k, c):  # column c of stage k (sample k+1) -> global variable, -1 at samples 0, K
+        s = k + c // n
+        return np.where((s >= 1) & (s <= K - 1), (s - 1) * n + c % n, -1)
+    return var
+
+
+def objective_hessian(F):
+    """The constant Hessian of f (upper triangle) from the per-sample f_k: its sparsity and a
+    Function (p) -> its nonzeros. f is quadratic (weighted deviation + lambda ||Δ²θ/dt²||²):
+    a Hessian of f_k that depends on the variables is an error."""
+    st = F.stage
+    ins = [ca.SX.sym(st.name_in(i), st.sparsity_in(i)) for i in range(st.n_in())]
+    fk, _ = st(*ins)
+    v = ca.vertcat(*ins[:3])
+    Hk = ca.triu(ca.hessian(fk, v)[0])
+    if ca.depends_on(Hk, v):
+        raise RuntimeError("the objective's Hessian depends on x; the SQP needs a quadratic f")
+    hk = ca.Function("stage_hess_f", ins, [Hk])
+    m = F.K - 1
+    var = _var(F.n, F.K)
+    sp, A = scatter(hk.sparsity_out(0), m, (F.nx, F.nx), var, var, True)
+    P = ca.MX.sym("p", F.n_p)
+    Hloc = hk.map(m)(*F.stage_args(ca.MX(F.nx, 1), P))
+    return sp, ca.Function("qp_hess", [P], [ca.mtimes(A, Hloc.nz[:])])
