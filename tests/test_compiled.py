@@ -145,3 +145,46 @@ def test_cache_dir_order(monkeypatch, tmp_path):
     monkeypatch.delenv("XDG_CACHE_HOME")
     monkeypatch.setenv("HOME", str(tmp_path / "h"))
     assert compiled.cache_dir() == tmp_path / "h" / ".cache" / "snapopt"
+
+
+# ---- memory estimate (solvers/memory.py) ----
+
+from snapopt.errors import InputError  # noqa: E402
+from snapopt.solvers import memory  # noqa: E402
+
+
+def test_memory_estimate_is_linear_and_matches_its_calibration():
+    # the calibration points of the docstring (paper: n = 9), within 10 %
+    for solver, K, mb in (("nlp", 1000, 162.0), ("nlp", 3000, 276.0), ("qp", 3000, 266.0)):
+        assert memory.estimate_mb(solver, K, 9) == pytest.approx(mb, rel=0.1)
+    a, b, c = (memory.estimate_mb("nlp", K, 9) for K in (1001, 2001, 3001))
+    assert b - a == pytest.approx(c - b, rel=1e-12)
+
+
+@pytest.mark.parametrize("solver", ["nlp", "qp"])
+def test_a_problem_that_does_not_fit_is_refused(solver, monkeypatch):
+    monkeypatch.setenv("SNAPOPT_MEMORY_LIMIT_MB", "300")
+    nlp.clear_cache()
+    qp._CACHE.clear()
+    p = snapopt.Problem("paper", "walk", sample_time=1e-4)         # K = 10 000
+    builds = (nlp.BUILD_COUNT, qp.BUILD_COUNT)
+    with pytest.raises(InputError) as e:
+        snapopt.solve(p, solver=solver)
+    msg = str(e.value)
+    assert "\n" not in msg and msg.startswith(f"{solver}: K = 10000 needs about")
+    assert "300 MB available (SNAPOPT_MEMORY_LIMIT_MB)" in msg
+    k_max = int(msg.split("at most K = ")[1].split()[0])
+    # the K it names fits, one more does not
+    assert 1.25 * memory.estimate_mb(solver, k_max, 9) <= 300 < 1.25 * memory.estimate_mb(solver, k_max + 1, 9)
+    assert (nlp.BUILD_COUNT, qp.BUILD_COUNT) == builds              # refused before building
+
+
+def test_cli_memory_refusal_is_exit_2_and_writes_nothing(tmp_path):
+    env = dict(os.environ, SNAPOPT_MEMORY_LIMIT_MB="250")
+    out = tmp_path / "o"
+    r = subprocess.run([sys.executable, "-m", "snapopt", "solve", "--solver", "nlp", "--sample-time", "1e-4",
+                        "--out", str(out)], capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "K = 10000 needs about" in lines[0] and "at most K = " in lines[0]
+    assert not out.exists()

@@ -44,7 +44,7 @@ from ..errors import InputError
 from ..formulation import NG_PER, Formulation
 from ..problem import Problem
 from ..solution import Solution
-from . import compiled
+from . import compiled, memory
 from .cache import ShapeCache
 from .stagemap import StageMap
 
@@ -180,6 +180,8 @@ class _IterateRecorder(ca.Callback):
 
 def _build(problem: Problem) -> _Built:
     global BUILD_COUNT
+    # a problem that will not fit in memory is refused before anything is built (memory.py)
+    memory.check_fits("nlp", problem)
     t0 = time.perf_counter()
     F = Formulation(problem)
     # Sample k's f_k, g_k and their derivatives in (theta^{k-1}, theta^k, theta^{k+1}): the

@@ -51,7 +51,7 @@ from ..evaluate import evaluate
 from ..formulation import NG_PER, Formulation
 from ..problem import Problem
 from ..solution import Solution
-from . import compiled
+from . import compiled, memory
 from .cache import ShapeCache
 from .stagemap import StageMap, objective_hessian
 
@@ -126,6 +126,8 @@ class _Built:
 
 def _build(problem: Problem) -> _Built:
     global BUILD_COUNT
+    # a problem that will not fit in memory is refused before anything is built (memory.py)
+    memory.check_fits("qp", problem)
     t0 = time.perf_counter()
     F = Formulation(problem)
     nx, ng = F.nx, NG_PER * (F.K - 1)
