@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import benchspeed
 from .atomic import missing_dirs, publish, remove_empty
 from .errors import InputError
 
@@ -72,6 +73,12 @@ def add_arguments(p) -> None:
                    help=f"uniform perturbation of every snapshot angle, ±DEG (default {DEFAULTS['perturb']:g})")
     p.add_argument("--seed", type=_int(), default=None,
                    help=f"seed of the family's numpy Generator (default {DEFAULTS['seed']})")
+    p.add_argument("--warm-resolve", type=_int(), default=None, metavar="N",
+                   help="nlp: N perturbed motions at ±0.5° and at ±2°, solved cold and warm (default 5, "
+                        "--quick 2, 0 skips)")
+    p.add_argument("--scaling-to", type=_int(), default=None, metavar="K",
+                   help="also solve K = 100, 300, 1000, 3000, 10000 up to K, one process per size, "
+                        "with the peak memory of each")
     p.add_argument("--out", default="snapopt-bench", help="output folder (default ./snapopt-bench)")
     p.add_argument("--quick", action="store_true",
                    help=f"small configuration for tests and CI: repeat {QUICK['repeat']}, sample times "
@@ -347,6 +354,10 @@ def run(args) -> int:
     from .cli import load_problem, make_problem, prepare_out
 
     cfg = resolve_config(args)
+    if args.warm_resolve is not None and args.warm_resolve < 0:
+        raise InputError(f"--warm-resolve: must be >= 0 (0 skips it), got {args.warm_resolve}")
+    if args.scaling_to is not None and args.scaling_to < 2:
+        raise InputError(f"--scaling-to: must be a K >= 2, got {args.scaling_to}")
     solvers = cfg["solvers"]
     opts = solver_options(args, solvers)
     problem = load_problem(args.model, args.motion)
@@ -371,7 +382,8 @@ def run(args) -> int:
     out = prepare_out(args.out)
     try:
         report = _measure(args, cfg, opts, problem, sizes, family, instances, rejected)
-        table = markdown(report)
+        _speed_sections(args, cfg, problem, report)
+        table = markdown(report) + benchspeed.markdown(report["warm_resolve"], report["scaling_to"])
         files = write_outputs(report, table, out)
     except BaseException:
         remove_empty(created)
@@ -380,6 +392,18 @@ def run(args) -> int:
     if not args.quiet:
         print(f"wrote {', '.join(f.name for f in files)} to {out}", file=sys.stderr)
     return 0
+
+
+def _speed_sections(args, cfg, problem, report) -> None:
+    """The NLP's warm re-solve and the --scaling-to run (benchspeed.py), into ``report``."""
+    n = args.warm_resolve if args.warm_resolve is not None else (2 if cfg["quick"] else 5)
+    report["warm_resolve"] = (benchspeed.warm_resolve(problem, n, cfg["seed"])
+                              if n and "nlp" in cfg["solvers"] else None)
+    say = None if args.quiet else (lambda text: print(text, file=sys.stderr))
+    report["scaling_to"] = (benchspeed.scaling_to(args.scaling_to, [s for s in cfg["solvers"] if s != "iterative"]
+                                                  or cfg["solvers"], args.model or problem.model.name,
+                                                  args.motion or problem.motion.name, progress=say)
+                            if args.scaling_to else None)
 
 
 def _measure(args, cfg, opts, problem, sizes, family, instances, rejected) -> dict:
