@@ -9,9 +9,11 @@ Build once, solve many:
 - ``Formulation.stage`` (sample k's objective term and six constraints, an SX Function
   built from the physics definitions) is differentiated once with SX AD: its Jacobian and
   the exact Hessian of its Lagrangian, two small SX Functions with common-subexpression
-  elimination. Both are ``map``-ped over the K-1 interior samples and scattered into the
-  global sparse Jacobian/Hessian by constant 0/1 sparse matrices, and handed to ``nlpsol``
-  as ``jac_g`` and ``hess_lag``. Nothing is differentiated over the whole trajectory, which
+  elimination, compiled to C once per (model, weights, lambda) and cached on disk when a C
+  compiler works (``compiled.py``). They are ``map``-ped over the K-1 interior samples and
+  scattered into the global sparse Jacobian/Hessian by constant 0/1 sparse matrices
+  (``stagemap.py``), and handed to ``nlpsol`` as ``jac_g`` and ``hess_lag``; f, g and grad f
+  come from the same per-sample map. Nothing is differentiated over the whole trajectory, which
   is what made the plain ``nlpsol`` build take ~1.5 s.
 - The reference, ZMP bounds, band, swing-ankle path and dt enter through ``p``; the bounds
   ``lbx/ubx/lbg/ubg`` are passed per solve. The derivatives are cached by
