@@ -158,7 +158,10 @@ def test_memory_estimate_is_linear_and_matches_its_calibration():
     for solver, K, mb in (("nlp", 1000, 162.0), ("nlp", 3000, 276.0), ("qp", 3000, 266.0)):
         assert memory.estimate_mb(solver, K, 9) == pytest.approx(mb, rel=0.1)
     a, b, c = (memory.estimate_mb("nlp", K, 9) for K in (1001, 2001, 3001))
-    assert b - a == pytest.approx(c - b, rel=1e-12)
+    assert b - a == pytest.approx(c - b, rel=1e-12)          # linear up to K = 3000
+    # beyond, at least the 1288 MB held at K = 10 000
+    assert memory.estimate_mb("nlp", 10000, 9) >= 1288
+    assert memory.estimate_mb("nlp", 10000, 9) - memory.estimate_mb("nlp", 9000, 9) > c - a
 
 
 @pytest.mark.parametrize("solver", ["nlp", "qp"])

@@ -6,14 +6,20 @@ The peak resident memory of a solve grows linearly in K (measured with
 the sparse derivatives and of the linear algebra on them (MUMPS's factors, OSQP's KKT
 factor), so the estimate is
 
-    peak = BASE_MB + BYTES_PER_NNZ * (K - 1) * nnz_per_sample
+    peak = BASE_MB + BYTES_PER_NNZ * (K - 1) * nnz_per_sample * max(1, ((K - 1) / K_LINEAR) ** (P_BEYOND - 1))
 
-with nnz_per_sample = (rows per sample) x 3n (the constraint Jacobian's block) + 3n (3n + 1) / 2
+(linear up to K_LINEAR samples, then growing as K^P_BEYOND), with nnz_per_sample = (rows per sample) x 3n (the constraint Jacobian's block) + 3n (3n + 1) / 2
 (the Lagrangian Hessian's upper triangle), n the number of joints. Calibrated 2026-12-16 on
 paper/walk (n = 9, 540 entries per sample), peaks at K = 100, 1000 and 3000:
 
     nlp: 111, 162, 276 MB  -> 0.057 MB per sample, 105 bytes per entry, base 105 MB
     qp:  104, 154, 266 MB  -> 0.056 MB per sample, 104 bytes per entry, base 100 MB
+
+Beyond K = 3000 the growth is faster than linear: an nlp solve at K = 10 000 held 1288 MB
+(resident, read with ps while it ran; it did not finish within 15 min on the loaded machine,
+so that is a lower bound of its peak), where the linear model says 675 MB. From K = 3000
+(276 MB) to 10 000 (>= 1288 MB) the part above the base grows as K^1.62: P_BEYOND = 1.62 (rounded up), for
+both backends (the qp backend's factorisations grow alike; not measured at 10 000).
 
 A solve is refused (InputError, CLI exit 2) when the estimate times SAFETY exceeds the
 memory available: /proc/meminfo's MemAvailable, the cgroup's memory limit less its current
@@ -30,6 +36,8 @@ from ..errors import InputError
 BASE_MB = {"nlp": 105.0, "qp": 100.0}
 BYTES_PER_NNZ = {"nlp": 105.0, "qp": 104.0}
 SAFETY = 1.25
+K_LINEAR = 3000         # samples up to which the measured peaks grow linearly ...
+P_BEYOND = 1.62         # ... and the exponent beyond (lower bound from K = 10 000)
 ROWS_PER_SAMPLE = 6    # formulation.NG_PER
 
 
@@ -40,7 +48,12 @@ def nnz_per_sample(n: int) -> int:
 
 def estimate_mb(solver: str, K: int, n: int) -> float:
     """Estimated peak resident memory (MB) of a ``solver`` solve with K intervals and n joints."""
-    return BASE_MB[solver] + BYTES_PER_NNZ[solver] * max(K - 1, 0) * nnz_per_sample(n) / 1e6
+    m = max(K - 1, 0)
+    return BASE_MB[solver] + BYTES_PER_NNZ[solver] * m * nnz_per_sample(n) / 1e6 * _growth(m)
+
+
+def _growth(m: int) -> float:
+    return max(1.0, (m / K_LINEAR) ** (P_BEYOND - 1.0))
 
 
 def _read(path: str) -> str | None:
@@ -87,9 +100,15 @@ def check_fits(solver: str, problem) -> None:
     need = SAFETY * estimate_mb(solver, K, n)
     if need <= avail:
         return
-    per_k = SAFETY * BYTES_PER_NNZ[solver] * nnz_per_sample(n) / 1e6
-    # need(K) <= avail  <=>  K - 1 <= (avail - SAFETY * BASE) / per_k
-    k_max = int((avail - SAFETY * BASE_MB[solver]) // per_k) + 1 if per_k > 0 else 0
+    # the largest K with need(K) <= avail (need grows with K): bisection
+    lo, hi = 1, K
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if SAFETY * estimate_mb(solver, mid, n) <= avail:
+            lo = mid
+        else:
+            hi = mid
+    k_max = lo
     fits = (f"at most K = {k_max} fits (--sample-time {duration / k_max:.3g} s or more)" if k_max >= 2
             else "no K fits")
     raise InputError(f"{solver}: K = {K} needs about {need:.0f} MB, more than the {avail:.0f} MB available "
