@@ -38,6 +38,7 @@ import numpy as np
 
 from dataclasses import dataclass, field
 
+from . import benchspeed
 from .atomic import publish
 from .errors import InputError
 from .solvers import registry
@@ -80,6 +81,8 @@ class BenchConfig:
     progress: bool = False
     warn: bool = True      # print the sample-time warnings of the scaling sizes on stderr
     online: bool = False   # add the online row: each solver as a receding horizon (online_row)
+    warm_resolve: int | None = None   # nlp: perturbed motions at ±0.5° and ±2°, cold and warm (default 5, quick 2)
+    scaling_to: int | None = None     # also K = 100, 300, ... up to this, one process per size (benchspeed)
 
 
 def parse_solvers(text) -> list[str]:
@@ -313,6 +316,10 @@ def run(config: BenchConfig) -> dict:
     from .workflow import load_problem, make_problem
 
     cfg = resolve_config(config)
+    if config.warm_resolve is not None and config.warm_resolve < 0:
+        raise InputError(f"--warm-resolve: must be >= 0 (0 skips it), got {config.warm_resolve}")
+    if config.scaling_to is not None and config.scaling_to < 2:
+        raise InputError(f"--scaling-to: must be a K >= 2, got {config.scaling_to}")
     solvers = cfg["solvers"]
     opts = {s: dict(config.solver_options.get(s, {})) for s in solvers}
     problem = load_problem(config.model, config.motion)
@@ -332,13 +339,28 @@ def run(config: BenchConfig) -> dict:
     family, instances, rejected = ([], [], [])
     if cfg["family"] > 0:
         family, instances, rejected = perturbed_family(problem, cfg["family"], cfg["perturb"], cfg["seed"])
-    return _measure(config, cfg, opts, problem, sizes, family, instances, rejected)
+    report = _measure(config, cfg, opts, problem, sizes, family, instances, rejected)
+    _speed_sections(config, cfg, problem, report)
+    return report
+
+
+def _speed_sections(config, cfg, problem, report) -> None:
+    """The NLP's warm re-solve and the --scaling-to run (benchspeed.py), into ``report``."""
+    n = config.warm_resolve if config.warm_resolve is not None else (2 if cfg["quick"] else 5)
+    report["warm_resolve"] = (benchspeed.warm_resolve(problem, n, cfg["seed"])
+                              if n and "nlp" in cfg["solvers"] else None)
+    say = (lambda text: print(text, file=sys.stderr)) if config.progress else None
+    report["scaling_to"] = (benchspeed.scaling_to(config.scaling_to, [s for s in cfg["solvers"] if s != "iterative"]
+                                                  or cfg["solvers"], config.model or problem.model.name,
+                                                  config.motion or problem.motion.name, progress=say)
+                            if config.scaling_to else None)
 
 
 def write(report: dict, out) -> list[Path]:
     """bench.json, bench.csv, bench.md and the figures of ``report`` into the folder ``out``
     (which must exist), all or none of them."""
-    return write_outputs(report, markdown(report), Path(out))
+    table = markdown(report) + benchspeed.markdown(report.get("warm_resolve"), report.get("scaling_to"))
+    return write_outputs(report, table, Path(out))
 
 
 def _measure(config, cfg, opts, problem, sizes, family, instances, rejected) -> dict:

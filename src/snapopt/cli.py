@@ -217,6 +217,12 @@ def _bench_arguments(p, names, flags) -> None:
     add_solver_flags(p, flags)
     p.add_argument("--online", action="store_true",
                    help="add the online row: each solver as a receding horizon (0.6 s window, 0.1 s commit)")
+    p.add_argument("--warm-resolve", type=_int, default=None, metavar="N",
+                   help="nlp: N perturbed motions at ±0.5° and at ±2°, solved cold and warm (default 5, "
+                        "--quick 2, 0 skips)")
+    p.add_argument("--scaling-to", type=_int, default=None, metavar="K",
+                   help="also solve K = 100, 300, 1000, 3000, 10000 up to K, one process per size, "
+                        "with the peak memory of each")
     p.add_argument("-q", "--quiet", action="store_true",
                    help="no progress bar and no closing 'wrote' line (the table is still printed)")
 
@@ -250,7 +256,8 @@ def cmd_bench(args) -> int:
         family=args.family, perturb=args.perturb, seed=args.seed, quick=args.quick,
         solver_options={s: o for s, o in flag_options(given_solver_flags(args, flags), solvers, flags,
                                                       context="--solvers").items() if o},
-        progress=not args.quiet, warn=not args.quiet, online=args.online)
+        progress=not args.quiet, warn=not args.quiet, online=args.online,
+        warm_resolve=args.warm_resolve, scaling_to=args.scaling_to)
     bench.resolve_config(config)              # every value checked before --out is made
     created = missing_dirs(args.out)
     out = prepare_out(args.out)
@@ -260,7 +267,7 @@ def cmd_bench(args) -> int:
     except BaseException:
         remove_empty(created)
         raise
-    print(bench.markdown(report), end="")
+    print(bench.markdown(report) + bench.benchspeed.markdown(report.get("warm_resolve"), report.get("scaling_to")), end="")
     if not args.quiet:
         print(f"wrote {', '.join(f.name for f in files)} to {out}", file=sys.stderr)
     return EXIT_OK

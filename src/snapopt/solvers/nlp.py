@@ -9,9 +9,11 @@ Build once, solve many:
 - ``Formulation.stage`` (sample k's objective term and six constraints, an SX Function
   built from the physics definitions) is differentiated once with SX AD: its Jacobian and
   the exact Hessian of its Lagrangian, two small SX Functions with common-subexpression
-  elimination. Both are ``map``-ped over the K-1 interior samples and scattered into the
-  global sparse Jacobian/Hessian by constant 0/1 sparse matrices, and handed to ``nlpsol``
-  as ``jac_g`` and ``hess_lag``. Nothing is differentiated over the whole trajectory, which
+  elimination, compiled to C once per (model, weights, lambda) and cached on disk when a C
+  compiler works (``compiled.py``). They are ``map``-ped over the K-1 interior samples and
+  scattered into the global sparse Jacobian/Hessian by constant 0/1 sparse matrices
+  (``stagemap.py``), and handed to ``nlpsol`` as ``jac_g`` and ``hess_lag``; f, g and grad f
+  come from the same per-sample map. Nothing is differentiated over the whole trajectory, which
   is what made the plain ``nlpsol`` build take ~1.5 s.
 - The reference, ZMP bounds, band, swing-ankle path and dt enter through ``p``; the bounds
   ``lbx/ubx/lbg/ubg`` are passed per solve. The derivatives are cached by
@@ -45,7 +47,7 @@ from ..callbacks import IterationRecord, report
 from ..errors import InputError
 from ..formulation import NG_PER, Formulation
 from ..problem import Problem
-from . import compiled
+from . import compiled, memory
 from .base import Backend, SolverResult, max_iter_option, option, verbose_option
 from .cache import BuildCache
 from .stagemap import StageMap
@@ -178,6 +180,8 @@ class _IterateRecorder(ca.Callback):
 # ---------------------------------------------------------------- build
 
 def _build(problem: Problem) -> _Built:
+    # a problem that will not fit in memory is refused before anything is built (memory.py)
+    memory.check_fits("nlp", problem)
     t0 = time.perf_counter()
     F = Formulation(problem)
     # Sample k's f_k, g_k and their derivatives in (theta^{k-1}, theta^k, theta^{k+1}): the
