@@ -1,4 +1,4 @@
-"""The ``snapopt`` command: solve, list, check, plot, bench.
+"""The ``snapopt`` command: solve, list, check, plot, bench, sweep.
 
 Exit codes: 0 feasible; 3 the solver ended without a feasible trajectory (files still
 written); 2 bad input or usage (one line naming the file and field; nothing written);
@@ -93,6 +93,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     from . import bench
     bench.add_arguments(sub.add_parser("bench", help="compare solvers side by side"))
+
+    sw = sub.add_parser("sweep", help="run a parameter study (a study TOML file) on Dask")
+    sw.add_argument("study", help="the study file (docs/formats.md, \"Study file\")")
+    sw.add_argument("--out", default=None, help="output folder (default ./sweep-NAME)")
+    sw.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="a running Dask scheduler, tcp://host:port (default: a LocalCluster on this machine)")
+    sw.add_argument("--workers", type=int, default=None,
+                    help="LocalCluster worker processes, one thread each (default: one per usable core)")
+    sw.add_argument("--resume", action="store_true", help="solve only the points not yet in --out/results.csv")
+    _verbosity(sw)
     return ap
 
 
@@ -357,6 +367,45 @@ def cmd_plot(args) -> int:
     return EXIT_OK
 
 
+def cmd_sweep(args) -> int:
+    """Validate the study and the folder, then run it (snapopt.sweep); exit 130 on Ctrl-C with
+    every finished record kept."""
+    from . import study as study_mod
+    from . import sweep
+    st = study_mod.load_study(args.study)
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"--workers: must be >= 1, got {args.workers}")
+    if args.workers is not None and args.scheduler:
+        raise InputError("--workers: sets the size of a LocalCluster; an external --scheduler has its own workers")
+    out_arg = args.out or f"sweep-{st.name}"
+    created = missing_dirs(out_arg)
+    out = prepare_out(out_arg)
+    try:
+        sweep.check_out(out, st, args.resume)
+    except InputError:
+        remove_empty(created)
+        raise
+    try:
+        res = sweep.run_study(st, out, scheduler=args.scheduler, workers=args.workers, resume=args.resume,
+                              quiet=args.quiet, verbose=args.verbose)
+    except KeyboardInterrupt as e:
+        res = e.args[0] if e.args and isinstance(e.args[0], dict) else None
+        kept = f"; {len(res['records'])} of {st.n_points} points kept in {out / sweep.RESULTS}" if res else ""
+        print(f"interrupted (Ctrl-C): futures cancelled{kept}; --resume finishes the study", file=sys.stderr)
+        return EXIT_INTERRUPT
+    except InputError:
+        remove_empty(created)
+        raise
+    if not args.quiet:
+        recs = res["records"]
+        ok = sum(bool(r["feasible"]) for r in recs)
+        print(f"{st.name}: {len(recs)}/{st.n_points} points ({res['solved']} solved now, {res['skipped']} "
+              f"from an earlier run), {ok} feasible, {res['errors']} errors, {res['wall_s']:.1f} s on "
+              f"{res['workers']} workers")
+        print(f"wrote {', '.join(f.name for f in res['files'])} to {out}")
+    return EXIT_OK if res["complete"] and not res["errors"] else EXIT_INFEASIBLE
+
+
 def main(argv=None) -> int:
     try:
         args = build_parser().parse_args(argv)
@@ -366,7 +415,8 @@ def main(argv=None) -> int:
         if args.command == "bench":
             from . import bench
             return bench.run(args)
-        return {"solve": cmd_solve, "list": cmd_list, "check": cmd_check, "plot": cmd_plot}[args.command](args)
+        return {"solve": cmd_solve, "list": cmd_list, "check": cmd_check, "plot": cmd_plot,
+                "sweep": cmd_sweep}[args.command](args)
     except InputError as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_INPUT
