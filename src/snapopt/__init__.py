@@ -21,7 +21,8 @@ _EXPORTS = {
     "available_solvers": ("solvers.registry", "available"),
 }
 _SUBMODULES = ("atomic", "bench", "cli", "errors", "evaluate", "formulation", "model", "motion",
-               "physics", "plot", "problem", "solution", "solvers", "tomlio")
+               "physics", "plot", "problem", "solution", "solvers", "study", "sweep", "sweep_report",
+               "tomlio")
 __all__ = ["InputError", "Model", "Motion", "Problem", "Solution", "available_solvers",
            "load_model", "load_motion", "load_solution", "plot", "register", "solve"]
 

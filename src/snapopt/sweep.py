@@ -353,7 +353,8 @@ def run_study(study, out, *, scheduler=None, workers=None, resume=False, quiet=F
         table.flush()
     wall = time.perf_counter() - t0
     records = sorted(table.rows.values(), key=lambda r: r["index"])
-    complete = len(records) == len(points) and not interrupted
+    complete = (len(records) == len(points) and not interrupted
+                and not any(r.get("status") == "error" for r in records))
     meta.update(finished_utc=_utc(time.time()), complete=complete, wall_s=wall,
                 solved_this_run=len(table.rows) - (len(points) - len(todo)), skipped=len(points) - len(todo))
     atomic_write_text(out / STUDY_JSON, json.dumps(meta, indent=1))
