@@ -112,6 +112,10 @@ BAD = [
     ('[study]\n[[axes]]\nfield = "snapshots[7].hip_sw"\nvalues = [1.0]\n', "axes[0].field", "snapshots"),
     ('[study]\nmotion = "wlak"\n', "study.motion", "no bundled motion"),
     ('[study]\n[record]\nmetrics = ["speed"]\n', "record.metrics", "unknown metric"),
+    ('[study]\n[[axes]]\nfield = "V"\nvalues = [0.2]\n[[axes]]\nfield = "duration"\nvalues = [1.0]\n'
+     '[[axes]]\nfield = "step_length"\nvalues = [0.3]\n', "axes", "cannot all be swept"),
+    ('[study]\n[[axes]]\nfield = "V"\nvalues = [0.2, 0.2]\n', "axes[0].values", "repeated"),
+    ('[study]\n[solver_options.nlp]\nmax_iter = 3\n', "solver_options.nlp", "not a solver of this study"),
 ]
 
 
@@ -125,6 +129,19 @@ def test_bad_study_file_is_exit_2_with_one_line(tmp_path, capsys, text, field, w
     assert len(err.splitlines()) == 1
     assert str(f) in err and field in err and what in err, err
     assert not out.exists()
+
+
+def test_invalid_points_are_recorded_not_fatal():
+    st = study_mod.study_from_dict({"study": {}, "axes": [
+        {"field": "step_length", "values": [0.27, 1.5]},
+        {"field": "solver", "values": ["iterative", "nlp"]}],
+        "solver_options": {"nlp": {"ipopt_options": {"no_such_option": 1}}}})
+    recs = {(r["step_length"], r["solver"]): r for r in loop_records(st)}
+    # 1.5 m scales knee_sw (52.95 deg in the middle snapshot) past its 120 deg limit
+    bad = recs[(1.5, "iterative")]
+    assert bad["status"] == "invalid" and not bad["feasible"] and "limits" in bad["message"]
+    assert recs[(0.27, "iterative")]["status"] == "converged"
+    assert recs[(0.27, "nlp")]["status"] == "invalid" and "no_such_option" in recs[(0.27, "nlp")]["message"]
 
 
 def test_results_without_resume_is_refused(tmp_path, capsys):
@@ -142,8 +159,9 @@ def test_cluster_gives_exactly_the_records_of_a_loop(tmp_path, inproc_client):
     assert res["complete"] and res["solved"] == st.n_points
     expect = strip(loop_records(st))
     assert strip(res["records"]) == expect
-    # and the table on disk reads back to the same records
+    # and the table on disk reads back to the same records, without NaN
     assert strip(sweep.read_table(tmp_path / sweep.RESULTS)) == expect
+    assert "nan" not in (tmp_path / sweep.RESULTS).read_text().lower()
     md = (tmp_path / "sweep.md").read_text()
     n_ok = sum(r["feasible"] for r in expect)
     assert f"| iterative | {st.n_points} | {n_ok} |" in md

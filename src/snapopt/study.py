@@ -160,7 +160,11 @@ def study_from_dict(data: dict, source: str = "<dict>", base_dir: Path | None = 
     pr.unknown_keys(data, _TOP_KEYS, "")
     st = pr.table(data, "study", what="[study] with model and motion") or {}
     pr.unknown_keys(st, _STUDY_KEYS, "study")
-    name = pr.string(st, "name", "study", required=False, default=Path(source).stem)
+    stem = Path(source).stem
+    name = pr.string(st, "name", "study", required=False,
+                     default=stem if re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.+-]*", stem) else "study")
+    if name is not None and not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.+-]*", name):
+        pr.add("study.name", f"{name!r}: use letters, digits and _ . + - only (it names the folder sweep-NAME)")
     description = pr.string(st, "description", "study", required=False, default="")
     model_ref = _ref(pr, pr.string(st, "model", "study", required=False, default="paper"),
                      "models", "study.model", base_dir)

@@ -24,7 +24,7 @@ import socket
 import sys
 import time
 import uuid
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
 from .atomic import atomic_write_text
@@ -51,7 +51,8 @@ def solve_point(study, point, solve=None) -> dict:
     """Solve one point of ``study`` and return its record (a flat dict of plain values).
 
     ``solve(problem, solver, **options)`` defaults to ``snapopt.solve``. A point whose model or
-    motion is invalid is recorded with status ``invalid`` (and the message); any other
+    motion is invalid, or whose solver rejects its options (InputError), is recorded with
+    status ``invalid`` (and the message); any other
     exception propagates, so that the engine retries the task and then records ``error``.
     """
     from .study import point_problem
@@ -66,9 +67,14 @@ def solve_point(study, point, solve=None) -> dict:
     if solve is None:
         from .solvers.registry import solve
     import warnings
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        sol = solve(problem, solver, **study.solver_options.get(solver, {}))
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            sol = solve(problem, solver, **study.solver_options.get(solver, {}))
+    except InputError as e:   # a bad [solver_options] entry: the same on every try
+        rec.update(status="invalid", feasible=False, K=problem.K, message=str(e),
+                   wall_time_s=time.perf_counter() - t0)
+        return rec
     wall = time.perf_counter() - t0
     metrics = sol.metrics
     rec.update(status=sol.status, feasible=bool(sol.feasible), iterations=int(sol.iterations), K=problem.K,
@@ -142,8 +148,8 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, client
             logging.getLogger(name).setLevel(logging.CRITICAL)
     if scheduler is not None:
         try:
-            c = Client(scheduler, timeout=30)
-        except (OSError, TimeoutError) as e:
+            c = Client(scheduler, timeout=20)
+        except (OSError, TimeoutError, ValueError, TypeError) as e:
             raise InputError(f"--scheduler {scheduler}: cannot connect: {one_line(e)}") from None
         try:
             yield c
@@ -155,8 +161,10 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, client
     # Ctrl-C in the terminal reaches this process only, which cancels the futures itself.
     old = signal.signal(signal.SIGINT, signal.SIG_IGN) if _main_thread() else None
     try:
+        # worker-saturation 1: a worker holds only the task it runs, so that when it dies no
+        # queued task is charged with the death (allowed-failures counts per task)
         with dask.config.set({"distributed.scheduler.allowed-failures": 1,
-                              "distributed.worker.daemon": False}):
+                              "distributed.scheduler.worker-saturation": 1.0}):
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                    dashboard_address=None, silence_logs=logging.CRITICAL if not verbose
                                    else logging.WARNING)
@@ -220,21 +228,26 @@ def run_points(points, solve_one, *, client=None, scheduler=None, workers=None, 
 
 class Table:
     """The results table: records by point id, written whole and atomically to ``results.csv``
-    every ``batch`` records or ``interval_s`` seconds, whichever comes first."""
+    every ``batch`` records or ``interval_s`` seconds, whichever comes first; a large table is
+    written at most once per 50 times its last write took, so that writing it stays under
+    2 % of the run however many points it holds."""
 
     def __init__(self, path: Path, cols: list[str], batch: int = 20, interval_s: float = 5.0):
         self.path, self.cols, self.batch, self.interval_s = Path(path), cols, batch, interval_s
         self.rows: dict[str, dict] = {}
         self.unsaved = 0
         self.last = time.monotonic()
+        self.write_s = 0.0
 
     def add(self, rec: dict) -> None:
         self.rows[rec["id"]] = rec
         self.unsaved += 1
-        if self.unsaved >= self.batch or time.monotonic() - self.last >= self.interval_s:
+        since = time.monotonic() - self.last
+        if since >= 50 * self.write_s and (self.unsaved >= self.batch or since >= self.interval_s):
             self.flush()
 
     def flush(self) -> None:
+        t0 = time.monotonic()
         buf = io.StringIO()
         w = csv.DictWriter(buf, fieldnames=self.cols, extrasaction="ignore", lineterminator="\n")
         w.writeheader()
@@ -243,6 +256,7 @@ class Table:
         atomic_write_text(self.path, buf.getvalue())
         self.unsaved = 0
         self.last = time.monotonic()
+        self.write_s = self.last - t0
 
 
 def _cell(v):
@@ -328,29 +342,30 @@ def run_study(study, out, *, scheduler=None, workers=None, resume=False, quiet=F
         if r.get("id") in ids:
             table.rows[r["id"]] = r
     todo = [p for p in points if p.id not in table.rows]
-    started = time.time()
-    meta = {"schema": SCHEMA, "study": study.to_dict(), "started_utc": _utc(started), "scheduler": scheduler,
-            "workers": None, "finished_utc": None, "complete": False}
-    atomic_write_text(out / STUDY_JSON, json.dumps(meta, indent=1))
-    bar = _progress(len(points), len(table.rows), quiet)
-    report = _Reporter(len(points), len(table.rows), quiet, bar)
     n_err = 0
     interrupted = False
-    t0 = time.perf_counter()
-    try:
-        if todo:
-            with dask_client(scheduler, workers, client, verbose) as c:
-                meta["workers"] = len(c.scheduler_info().get("workers", {}))
+    with ExitStack() as stack:
+        # connect first: a scheduler that cannot be reached is exit 2 with nothing written
+        c = stack.enter_context(dask_client(scheduler, workers, client, verbose)) if todo else None
+        started = time.time()
+        meta = {"schema": SCHEMA, "study": study.to_dict(), "started_utc": _utc(started),
+                "scheduler": scheduler, "workers": len(c.scheduler_info().get("workers", {})) if c else None,
+                "finished_utc": None, "complete": False}
+        atomic_write_text(out / STUDY_JSON, json.dumps(meta, indent=1))
+        report = _Reporter(len(points), len(table.rows), quiet, _progress(len(points), len(table.rows), quiet))
+        t0 = time.perf_counter()
+        try:
+            if todo:
                 for rec in run_points(todo, partial(solve_point, study, solve=solve), client=c,
                                       on_error=partial(error_record, study)):
                     table.add(rec)
                     n_err += rec["status"] == "error"
                     report.update(rec)
-    except KeyboardInterrupt:
-        interrupted = True
-    finally:
-        report.close()
-        table.flush()
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            report.close()
+            table.flush()
     wall = time.perf_counter() - t0
     records = sorted(table.rows.values(), key=lambda r: r["index"])
     complete = (len(records) == len(points) and not interrupted
