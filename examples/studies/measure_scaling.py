@@ -46,6 +46,7 @@ def main():
     ap.add_argument("--count", type=int, default=1000)
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--loop", action="store_true", help="also solve the points in a plain loop (no Dask)")
+    ap.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="the cluster sizes, in order")
     a = ap.parse_args()
     st = family(a.count)
     tmp = tempfile.mkdtemp()
@@ -57,7 +58,7 @@ def main():
         ref = [sweep.solve_point(st, p) for p in st.points()]
         report["loop_s"] = time.perf_counter() - t
     for _ in range(a.repeat):
-        for w in (1, 2):
+        for w in a.workers:
             out = os.path.join(tmp, f"w{w}")
             shutil.rmtree(out, ignore_errors=True)
             os.makedirs(out)
@@ -71,7 +72,8 @@ def main():
             print(json.dumps(r), flush=True)
     one = [r["elapsed_s"] for r in report["runs"] if r["workers"] == 1]
     two = [r["elapsed_s"] for r in report["runs"] if r["workers"] == 2]
-    report["speedup_2_over_1"] = [x / y for x, y in zip(one, two)]
+    if one and two:
+        report["speedup_2_over_1"] = [x / y for x, y in zip(one, two)]
     report["loadavg_end"] = os.getloadavg()
     print(json.dumps({k: v for k, v in report.items() if k != "runs"}, indent=1))
     shutil.rmtree(tmp, ignore_errors=True)

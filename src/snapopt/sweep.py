@@ -161,10 +161,10 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, client
     # Ctrl-C in the terminal reaches this process only, which cancels the futures itself.
     old = signal.signal(signal.SIGINT, signal.SIG_IGN) if _main_thread() else None
     try:
-        # worker-saturation 1: a worker holds only the task it runs, so that when it dies no
-        # queued task is charged with the death (allowed-failures counts per task)
-        with dask.config.set({"distributed.scheduler.allowed-failures": 1,
-                              "distributed.scheduler.worker-saturation": 1.0}):
+        # Dask's worker-saturation (1.1) keeps a second task queued on each worker, which
+        # hides the dispatch round trip (about 3 ms a task here); that queued task is charged
+        # too when the worker dies (worker-saturation 1.0 avoids it, at that cost per task)
+        with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                    dashboard_address=None, silence_logs=logging.CRITICAL if not verbose
                                    else logging.WARNING)
