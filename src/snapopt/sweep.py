@@ -166,7 +166,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, client
         # too when the worker dies (worker-saturation 1.0 avoids it, at that cost per task)
         with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=logging.CRITICAL if not verbose
+                                   dashboard_address=":0", silence_logs=logging.CRITICAL if not verbose
                                    else logging.WARNING)
             c = Client(cluster)
     finally:
