@@ -275,3 +275,43 @@ def test_external_scheduler_and_worker_give_the_same_table(tmp_path):
         for p in (worker, sched):
             if p is not None:
                 _stop(p)
+
+
+@pytest.mark.slow
+def test_ctrl_c_on_the_command_line_keeps_the_records_and_resume_finishes(tmp_path):
+    """SIGINT to the whole process group, as a terminal's Ctrl-C: exit 130, one line, the
+    finished records kept; --resume then solves the rest and exits 0."""
+    import signal
+    study_file = tmp_path / "s.toml"
+    study_file.write_text('[study]\nname = "cc"\nseed = 2\n[perturb]\ndeg = 3.0\ncount = 12\n'
+                          '[[axes]]\nfield = "solver"\nvalues = ["nlp", "iterative"]\n')
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "snapopt", "sweep", str(study_file), "--out", str(out), "--workers", "2"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not (out / sweep.STUDY_JSON).exists() and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.1)
+        time.sleep(3)
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    if proc.returncode == 0:          # pragma: no cover - a very fast machine finished first
+        pytest.skip("the study finished before the signal")
+    assert proc.returncode == 130, err
+    lines = [l for l in err.strip().splitlines() if not l.startswith("sweep: ")]
+    assert len(lines) == 1 and lines[0].startswith("interrupted (Ctrl-C): futures cancelled"), err
+    kept = sweep.read_table(out / sweep.RESULTS)
+    assert len(kept) < 24 and all(r["status"] != "error" for r in kept)
+    assert not json.loads((out / sweep.STUDY_JSON).read_text())["complete"]
+    done = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert f"({24 - len(kept)} solved now, {len(kept)} from an earlier run)" in done.stdout
+    final = sweep.read_table(out / sweep.RESULTS)
+    assert len({r["id"] for r in final}) == 24
+    assert strip([r for r in final if r["id"] in {k["id"] for k in kept}]) == strip(kept)
