@@ -207,6 +207,7 @@ def test_dead_worker_costs_a_retry_and_twice_is_an_error(tmp_path, monkeypatch, 
     monkeypatch.setenv(sweep_hooks.KILL_ONCE, pts[1].id)
     monkeypatch.setenv(sweep_hooks.KILL_ALWAYS, pts[4].id)
     import dask
+    import dask.distributed  # noqa: F401 - its config defaults must be loaded before config.set
     # one task per worker at a time: a death is charged to the dying task alone
     with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
         res = sweep.run_study(st, tmp_path, workers=2, solve=sweep_hooks.dying_solve, quiet=True)
