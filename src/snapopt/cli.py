@@ -400,8 +400,8 @@ def cmd_sweep(args) -> int:
         recs = res["records"]
         ok = sum(bool(r["feasible"]) for r in recs)
         print(f"{st.name}: {len(recs)}/{st.n_points} points ({res['solved']} solved now, {res['skipped']} "
-              f"from an earlier run), {ok} feasible, {res['errors']} errors, {res['wall_s']:.1f} s on "
-              f"{res['workers']} workers")
+              f"from an earlier run), {ok} feasible, {res['errors']} errors, "
+              + (f"{res['wall_s']:.1f} s on {res['workers']} workers" if res["solved"] else "nothing left to solve"))
         print(f"wrote {', '.join(f.name for f in res['files'])} to {out}")
     return EXIT_OK if res["complete"] and not res["errors"] else EXIT_INFEASIBLE
 

@@ -92,8 +92,9 @@ def markdown(study, records, meta, figures) -> str:
                     f"draws, seed {study.seed}" if study.perturb_count else "") + ".")
     state = "complete" if meta.get("complete") else "INCOMPLETE (interrupted or errors; `--resume` finishes it)"
     lines.append(f"Run: started {meta.get('started_utc')}, finished {meta.get('finished_utc')}, "
-                 f"{meta.get('wall_s', 0):.1f} s wall, {meta.get('workers')} workers"
-                 + (f" on {meta['scheduler']}" if meta.get("scheduler") else " (LocalCluster)")
+                 + (f"{meta.get('wall_s', 0):.1f} s wall, {meta.get('workers')} workers"
+                    + (f" on {meta['scheduler']}" if meta.get("scheduler") else " (LocalCluster)")
+                    if meta.get("workers") else "nothing left to solve in this run")
                  + f"; {len(records)} of {n} points recorded, {state}.")
     hosts = sorted({r["host"] for r in records if r.get("host")})
     if hosts:
