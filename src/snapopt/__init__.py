@@ -22,8 +22,8 @@ _EXPORTS = {
 }
 _SUBMODULES = ("atomic", "bench", "cli", "errors", "evaluate", "formulation", "model", "motion",
                "physics", "plot", "problem", "solution", "solvers", "study", "sweep", "sweep_report",
-               "tomlio", "urdf", "urdf_check", "callbacks", "constraints", "solving", "workflow",
-               "mjcf", "playback", "simulate", "verify", "verify_plot")
+               "tomlio", "urdf", "urdf_check", "callbacks", "constraints", "solving", "workflow", "families",
+               "mjcf", "playback", "replay", "simulate", "verify", "verify_plot")
 __all__ = ["InputError", "Model", "Motion", "Problem", "Solution", "available_solvers",
            "load_model", "load_motion", "load_solution", "plot", "register", "solve"]
 _SUBMODULES += ("online", "online_plot")   # the receding-horizon planner and its figure

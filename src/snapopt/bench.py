@@ -31,7 +31,6 @@ import os
 import platform
 import sys
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +40,7 @@ from dataclasses import dataclass, field
 from . import benchspeed
 from .atomic import publish
 from .errors import InputError
+from .families import MAX_DRAWS_PER_INSTANCE, fit_exponent, perturbed_family  # noqa: F401 - bench's API
 from .solvers import registry
 from .solving import solve
 
@@ -48,7 +48,6 @@ SCHEMA = "snapopt.bench/1"
 DEFAULT_SOLVERS = tuple(registry.BUILTIN)
 DEFAULTS = dict(repeat=5, sample_times=(0.02, 0.01, 0.005, 0.0025), family=20, perturb=5.0, seed=0)
 QUICK = dict(repeat=1, sample_times=(0.02, 0.01), family=3, perturb=5.0, seed=0)
-MAX_DRAWS_PER_INSTANCE = 20   # a family draw whose Problem is invalid is drawn again, this many times at most
 METRICS = ("max_zmp_violation_m", "max_momentum_violation", "rms_deviation_deg",
            "max_swing_ankle_error_m", "objective", "rms_joint_acceleration_rad_s2")
 OBJ_ZERO = 1e-12   # rad^2: an objective this small is the reference itself (ratios of it are noise)
@@ -149,61 +148,6 @@ def resolve_config(config: BenchConfig) -> dict:
 
 # ---------------------------------------------------------------- problems
 
-def perturbed_family(problem, n: int, deg: float, seed: int):
-    """``n`` valid Problems from the motion of ``problem``, every snapshot angle + U(-deg, deg), clipped.
-
-    A draw whose Problem is invalid (InputError) is recorded and drawn again from the same
-    Generator; the warnings a valid one gives (e.g. the reference swing ankle dipping below
-    the ground) are kept with the instance. Returns (problems, instances, rejected).
-    """
-    from .motion import motion_from_dict
-    from .problem import Problem
-    model, motion = problem.model, problem.motion
-    base = _motion_table(motion)
-    lim = {j: (math.degrees(lo), math.degrees(hi)) for j, (lo, hi) in zip(model.joints, model.limits)}
-    rng = np.random.default_rng(seed)
-    problems, instances, rejected = [], [], []
-    draw = 0
-    while len(problems) < n:
-        if draw >= MAX_DRAWS_PER_INSTANCE * n:
-            raise InputError(f"--perturb {deg:g}: only {len(problems)} of {draw} perturbed motions are valid "
-                             f"problems (last: {rejected[-1]['reason']}); use a smaller --perturb")
-        table = dict(base, name=f"{motion.name}+perturb{deg:g}#{len(problems)}")
-        snaps = []
-        for s in base["snapshots"]:
-            angles = {}
-            for j in model.joints:   # a fixed order, so that a seed means the same draw
-                a = float(s["angles"][j]) + float(rng.uniform(-deg, deg))
-                angles[j] = float(min(max(a, lim[j][0]), lim[j][1]))
-            snaps.append({"t": s["t"], "angles": angles})
-        table["snapshots"] = snaps
-        draw += 1
-        try:
-            with warnings.catch_warnings(record=True) as caught:  # kept with the instance, not on stderr
-                warnings.simplefilter("always")
-                p = Problem(model, motion_from_dict(table, source=f"family draw {draw - 1}"),
-                            sample_time=problem.dt)
-        except InputError as e:
-            rejected.append({"draw": draw - 1, "reason": str(e)})
-            continue
-        instances.append({"instance": len(problems), "draw": draw - 1, "K": p.K,
-                          "warnings": [f"{w.category.__name__}: {w.message}" for w in caught],
-                          "snapshots_deg": snaps})
-        problems.append(p)
-    return problems, instances, rejected
-
-
-def _motion_table(motion) -> dict:
-    """The motion as a motion-file table (degrees), whichever form ``Motion.to_dict`` has."""
-    from .motion import _MOTION_KEYS
-    d = dict(motion.to_dict())
-    if "band_kind" in d:  # older to_dict: band + band_kind
-        kind = d.pop("band_kind")
-        if kind == "absolute":
-            d["band_absolute"] = d.pop("band")
-    return {k: v for k, v in d.items() if v is not None and k in _MOTION_KEYS}
-
-
 # ---------------------------------------------------------------- measuring
 
 class _Runner:
@@ -290,18 +234,6 @@ def _summary(rows) -> dict:
             "iterations": last["iterations"], "status": last["status"], "statuses": counts,
             "feasible": last["feasible"], "feasible_runs": sum(bool(r["feasible"]) for r in timed),
             **{m: last[m] for m in METRICS}, "message": last["message"]}
-
-
-def fit_exponent(points) -> dict:
-    """Least squares of log t = p log K + c over (K, t) with t > 0; p is None with fewer than 2 sizes."""
-    pts = [(k, t) for k, t in points if t is not None and t > 0]
-    ks = sorted({k for k, _ in pts})
-    if len(ks) < 2:
-        return {"p": None, "log_c": None, "sizes": ks}
-    lk = np.log([k for k, _ in pts])
-    lt = np.log([t for _, t in pts])
-    p, c = np.polyfit(lk, lt, 1)
-    return {"p": float(p), "log_c": float(c), "sizes": ks}
 
 
 # ---------------------------------------------------------------- the run

@@ -1,7 +1,7 @@
 """Speed sections of ``snapopt bench``: the NLP's warm re-solve and the large-K scaling run.
 
 - ``warm_resolve``: a perturbed family at each amplitude (every snapshot angle + U(-deg, deg),
-  ``bench.perturbed_family``); each instance solved cold (from its reference) and warm (from
+  ``families.perturbed_family``); each instance solved cold (from its reference) and warm (from
   the unperturbed motion's NLP Solution, ``warm_start=sol``), interleaved.
 - ``scaling_to``: K = 100, 300, 1000, 3000, 10000 (up to N), one fresh subprocess per size and
   solver, so that each size's peak resident memory (``ru_maxrss``) is its own; the solve
@@ -23,7 +23,7 @@ WARM_DEGS = (0.5, 2.0)
 def warm_resolve(problem, n: int, seed: int = 0, degs=WARM_DEGS) -> list[dict]:
     """Cold vs warm NLP solves of ``n`` perturbed motions per amplitude in ``degs``."""
     import snapopt
-    from .bench import perturbed_family
+    from .families import perturbed_family
     base = snapopt.solve(problem, solver="nlp")
     out = []
     for deg in degs:
@@ -78,7 +78,7 @@ def _one(model: str, motion: str, K: int, solver: str, timeout: float) -> dict:
 
 def scaling_to(N: int, solvers, model: str, motion: str, timeout: float = 900.0, progress=None) -> dict:
     """Sizes K in SIZES up to N (and N itself), one subprocess per size and solver."""
-    from .bench import fit_exponent
+    from .families import fit_exponent
     sizes = sorted({k for k in SIZES if k <= N} | {int(N)})
     rows = []
     for K in sizes:

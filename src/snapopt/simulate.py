@@ -50,7 +50,7 @@ def simulate(tr, rate: float, kind: str = "snapopt"):
     """(checks, info, series) of the forward simulation of Trajectory ``tr`` played back with ``kind``."""
     from . import mjcf
     from .playback import playback
-    from .verify import Multibody, _check
+    from .replay import Multibody, _check
 
     model, g = tr.model, tr.gravity
     total = float(sum(pm.mass for pm in model.masses))
