@@ -185,3 +185,22 @@ def test_ill_posed_impulse_warns_and_is_named():
     s = snapopt.solve(p, step="mass", max_iter=30)
     assert s.status != "converged" and not s.feasible
     assert "ill-posed" in s.message
+
+
+@pytest.mark.parametrize("step", ["joint", "mass"])
+def test_a_quick_step_converges_at_5_ms(step):
+    """A 0.6 s step of the paper model (the walk's snapshots in 0.6 s, V scaled to match),
+    written from docs/formats.md, at dt = 5 ms: it used to fail there (the ZMP violation grew
+    from 92 to 1022 mm at iteration 1); now feasible in a few iterations with either step."""
+    import warnings
+    from snapopt.motion import motion_from_dict
+    d = snapopt.load_motion("walk").to_dict()
+    d["duration"], d["V"] = 0.6, 0.27 / 0.6
+    for s in d["snapshots"]:
+        s["t"] *= 0.6
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        p = snapopt.Problem("paper", motion_from_dict(d, source="quick step"), sample_time=0.005)
+    sol = snapopt.solve(p, step=step)
+    assert sol.status == "converged" and sol.feasible
+    assert sol.iterations <= 10
