@@ -284,7 +284,7 @@ def test_ctrl_c_on_the_command_line_keeps_the_records_and_resume_finishes(tmp_pa
     finished records kept; --resume then solves the rest and exits 0."""
     import signal
     study_file = tmp_path / "s.toml"
-    study_file.write_text('[study]\nname = "cc"\nseed = 2\n[perturb]\ndeg = 3.0\ncount = 12\n'
+    study_file.write_text('[study]\nname = "cc"\nseed = 2\n[perturb]\ndeg = 3.0\ncount = 40\n'
                           '[[axes]]\nfield = "solver"\nvalues = ["nlp", "iterative"]\n')
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "snapopt", "sweep", str(study_file), "--out", str(out), "--workers", "2"]
@@ -294,7 +294,7 @@ def test_ctrl_c_on_the_command_line_keeps_the_records_and_resume_finishes(tmp_pa
         deadline = time.monotonic() + 120
         while not (out / sweep.STUDY_JSON).exists() and time.monotonic() < deadline and proc.poll() is None:
             time.sleep(0.1)
-        time.sleep(3)
+        time.sleep(1.5)
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGINT)
         _, err = proc.communicate(timeout=120)
@@ -302,17 +302,19 @@ def test_ctrl_c_on_the_command_line_keeps_the_records_and_resume_finishes(tmp_pa
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
-    if proc.returncode == 0:          # pragma: no cover - a very fast machine finished first
+    n = 80                            # 40 draws x 2 solvers
+    kept = sweep.read_table(out / sweep.RESULTS) if (out / sweep.RESULTS).exists() else []
+    if proc.returncode == 0 or len(kept) == n:   # pragma: no cover - a fast machine finished first
         pytest.skip("the study finished before the signal")
     assert proc.returncode == 130, err
     lines = [l for l in err.strip().splitlines() if not l.startswith("sweep: ")]
     assert len(lines) == 1 and lines[0].startswith("interrupted (Ctrl-C): futures cancelled"), err
     kept = sweep.read_table(out / sweep.RESULTS)
-    assert len(kept) < 24 and all(r["status"] != "error" for r in kept)
+    assert len(kept) < n and all(r["status"] != "error" for r in kept)
     assert not json.loads((out / sweep.STUDY_JSON).read_text())["complete"]
     done = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
-    assert f"({24 - len(kept)} solved now, {len(kept)} from an earlier run)" in done.stdout
+    assert f"({n - len(kept)} solved now, {len(kept)} from an earlier run)" in done.stdout
     final = sweep.read_table(out / sweep.RESULTS)
-    assert len({r["id"] for r in final}) == 24
+    assert len({r["id"] for r in final}) == n
     assert strip([r for r in final if r["id"] in {k["id"] for k in kept}]) == strip(kept)
