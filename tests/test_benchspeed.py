@@ -8,6 +8,7 @@ from snapopt import benchspeed
 from support import run_cli
 
 
+@pytest.mark.slow
 def test_warm_resolve_solves_each_instance_cold_and_warm():
     p = snapopt.Problem("paper", "walk", sample_time=0.02)
     rows = benchspeed.warm_resolve(p, 2, seed=0, degs=(0.5,))
@@ -31,6 +32,7 @@ def test_scaling_to_one_process_per_size_with_peak_memory():
     assert "| nlp | 150 | converged |" in benchspeed.markdown(None, s)
 
 
+@pytest.mark.slow
 def test_bench_speed_options_checked(tmp_path):
     r = run_cli("bench", "--quick", "--scaling-to", "1", "--out", str(tmp_path / "b"))
     assert r.returncode == 2 and "--scaling-to: must be a K >= 2" in r.stderr

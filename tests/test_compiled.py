@@ -37,6 +37,7 @@ def _nlp(problem):
 
 
 @needs_cc
+@pytest.mark.slow
 def test_compiled_and_sx_paths_agree(walk_problem, fresh_cache, monkeypatch):
     monkeypatch.setenv("SNAPOPT_COMPILE", "0")
     a = _nlp(walk_problem)
@@ -59,6 +60,7 @@ def test_compiled_and_sx_paths_agree(walk_problem, fresh_cache, monkeypatch):
 
 
 @needs_cc
+@pytest.mark.slow
 def test_cache_hit_does_not_recompile(walk_problem, fresh_cache):
     n0 = compiled.COMPILE_COUNT
     a = _nlp(walk_problem)
@@ -92,6 +94,7 @@ def test_fallback_without_compiler(walk_problem, fresh_cache, monkeypatch):
     assert "C compilation failed" in b.derivatives["note"]
 
 
+@pytest.mark.slow
 def test_cli_fallback_note_with_v(tmp_path):
     env = dict(os.environ, PATH=str(tmp_path / "nothing"), SNAPOPT_CACHE_DIR=str(tmp_path / "c"))
     env.pop("CC", None)
@@ -108,6 +111,7 @@ def test_cli_fallback_note_with_v(tmp_path):
 
 
 @needs_cc
+@pytest.mark.slow
 def test_two_processes_compiling_at_once(tmp_path):
     env = dict(os.environ, SNAPOPT_CACHE_DIR=str(tmp_path / "c"))
     code = ("import snapopt; s = snapopt.solve(snapopt.Problem('kid', 'kid_walk', sample_time=0.05), "
@@ -125,6 +129,7 @@ def test_two_processes_compiling_at_once(tmp_path):
 
 
 @needs_cc
+@pytest.mark.slow
 def test_cache_cli_info_and_clear(walk_problem, fresh_cache):
     _nlp(walk_problem)
     r = run_cli("cache", "info")
@@ -182,6 +187,7 @@ def test_a_problem_that_does_not_fit_is_refused(solver, monkeypatch):
     assert (nlp.BUILDS.builds, qp.BUILDS.builds) == builds              # refused before building
 
 
+@pytest.mark.slow
 def test_cli_memory_refusal_is_exit_2_and_writes_nothing(tmp_path):
     env = dict(os.environ, SNAPOPT_MEMORY_LIMIT_MB="250")
     out = tmp_path / "o"

@@ -271,6 +271,7 @@ def test_one_mm_foot_is_feasible_for_the_nlp():
     assert np.all(sol.evaluation["fz"][1:-1] > 0.5 * p.w.sum() * G)
 
 
+@pytest.mark.slow
 def test_max_iter_is_reported():
     p = snapopt.Problem(model_from_dict(foot_model(-0.5, 0.501)), "walk", sample_time=0.02)
     sol = snapopt.solve(p, solver="nlp", max_iter=5)

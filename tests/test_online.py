@@ -257,6 +257,7 @@ def test_failed_window_keeps_the_previous_plans_tail(walk_problem):
     assert all(s.solution.feasible for s in planner.segments[4:])
 
 
+@pytest.mark.slow
 def test_deadline_counter(walk_problem):
     solve, calls = _toy(slow_calls=(6 + 2, 6 + 5), sleep=0.15)   # two steps sleep past the 0.1 s commit
     snapopt.register("toy-slow", _like_nlp("toy-slow", solve))
@@ -290,6 +291,7 @@ def test_planner_rejects_bad_settings(walk_problem):
 
 # ---------------------------------------------------------------- CLI
 
+@pytest.mark.slow
 def test_cli_online_writes_the_stitched_solution_and_the_figure(tmp_path):
     from snapopt.cli import main
     out = tmp_path / "run"

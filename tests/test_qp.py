@@ -356,6 +356,7 @@ def test_osqp_messages_are_kept_not_printed(walk, monkeypatch, capfd):
     assert sol.feasible
 
 
+@pytest.mark.slow
 def test_no_resource_warning_at_exit():
     """The temporary file that holds OSQP's C stderr is closed at exit (no ResourceWarning)."""
     import subprocess
@@ -412,6 +413,7 @@ def test_piqp_missing_is_one_line_input_error(walk, monkeypatch, tmp_path):
         snapopt.solve(walk, solver="qp", qp_solver="piqp", osqp_options={"eps_abs": 1e-5})
 
 
+@pytest.mark.slow
 def test_cli_qp_solver_flag(tmp_path):
     pytest.importorskip("piqp")
     r = run_cli("solve", "--solver", "qp", "--qp-solver", "piqp", "--out", str(tmp_path), "--no-plots")

@@ -137,6 +137,7 @@ def test_bundled_talos_walk_is_the_ik_scripts_output():
 
 
 @pytest.mark.parametrize("solver", ["iterative", "nlp", "qp"])
+@pytest.mark.slow
 def test_talos_walk_is_feasible_with_every_backend(talos_problem, solver):
     sol = snapopt.solve(talos_problem, solver=solver)
     assert sol.status == "converged" and sol.feasible, sol.message

@@ -153,6 +153,7 @@ def test_results_without_resume_is_refused(tmp_path, capsys):
 
 # ---------------------------------------------------------------- the engine
 
+@pytest.mark.slow
 def test_cluster_gives_exactly_the_records_of_a_loop(tmp_path, inproc_client):
     st = small_study()
     res = sweep.run_study(st, tmp_path, client=inproc_client, quiet=True)
@@ -168,6 +169,7 @@ def test_cluster_gives_exactly_the_records_of_a_loop(tmp_path, inproc_client):
     assert (tmp_path / "feasibility.png").stat().st_size > 0
 
 
+@pytest.mark.slow
 def test_resume_after_interruption_solves_only_the_missing_points(tmp_path, inproc_client, monkeypatch):
     st = small_study()
     pts = st.points()
@@ -199,6 +201,7 @@ def test_resume_after_interruption_solves_only_the_missing_points(tmp_path, inpr
     assert strip(res["records"]) == strip(loop_records(st))
 
 
+@pytest.mark.slow
 def test_dead_worker_costs_a_retry_and_twice_is_an_error(tmp_path, monkeypatch, by_value):
     st = small_study()
     pts = st.points()

@@ -156,6 +156,7 @@ def test_imported_model_matches_pinocchio(name):
         assert abs(no_spin[0, 0] - ref["minus_My"]) > 1e-4
 
 
+@pytest.mark.slow
 def test_check_against_exit_codes(tmp_path):
     out = tmp_path / "biped.toml"
     run = [sys.executable, "-m", "snapopt"]
@@ -191,6 +192,7 @@ def test_check_against_exit_codes(tmp_path):
     (["--stance-sole", "l_sole", "--swing-sole", "r_sole", "--forward", "+y"], "no revolute joint turns about"),
     (["--stance-sole", "l_sole", "--swing-sole", "r_sole", "--foot-length", "0.1"], "expected HEEL,TOE"),
 ])
+@pytest.mark.slow
 def test_unmappable_is_one_line_exit_2_and_writes_nothing(tmp_path, args, needle):
     out = tmp_path / "m.toml"
     r = subprocess.run([sys.executable, "-m", "snapopt", "import-urdf", str(DATA / "planar_biped.urdf"),
@@ -200,6 +202,7 @@ def test_unmappable_is_one_line_exit_2_and_writes_nothing(tmp_path, args, needle
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_not_a_urdf_is_exit_2(tmp_path):
     bad = tmp_path / "bad.urdf"
     bad.write_text("<robot name='x'><link name='a'><joint></robot>")
