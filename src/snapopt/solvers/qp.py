@@ -523,6 +523,15 @@ def solve(problem: Problem, options: QPOptions, callbacks=()) -> SolverResult:
         return status, int(res.info.iter), None, None
 
     history = []
+
+    def last_row(pt, qp_status, **extra):
+        """The record of the reported iterate ``pt``, reached without solving another QP."""
+        history.append({"iteration": it, "max_zmp_violation_m": pt.zmp, "max_momentum_violation": pt.mom,
+                        "max_swing_ankle_error_m": pt.ankle, "objective": pt.f, "violation_l1": pt.viol,
+                        "penalty": mu, "merit": pt.f + mu * pt.viol, "trust_radius": delta,
+                        "qp_status": qp_status, "qp_solves": 0, "osqp_iterations": 0, "accepted": False,
+                        **extra})
+        _emit(callbacks, history[-1])
     status, message = "max_iterations", ""
     it, bad_qps = 0, 0
     pending = {}                 # Ax of a new iterate, sent with the next QP
@@ -630,13 +639,7 @@ def solve(problem: Problem, options: QPOptions, callbacks=()) -> SolverResult:
                 if len(stall) > STALL_WINDOW and stall[-1] >= (1 - STALL_RTOL) * stall[-1 - STALL_WINDOW]:
                     cur = trial
                     it += 1
-                    history.append({"iteration": it, "max_zmp_violation_m": cur.zmp,
-                                    "max_momentum_violation": cur.mom, "max_swing_ankle_error_m": cur.ankle,
-                                    "objective": cur.f, "violation_l1": cur.viol, "penalty": mu,
-                                    "merit": cur.f + mu * cur.viol, "trust_radius": delta,
-                                    "qp_status": "not solved", "qp_solves": 0, "osqp_iterations": 0,
-                                    "accepted": False})
-                    _emit(callbacks, history[-1])
+                    last_row(cur, "not solved")
                     status = "infeasible"
                     message = (f"stalled at the largest penalty: {STALL_WINDOW} accepted steps removed "
                                f"{100 * (1 - stall[-1] / stall[-1 - STALL_WINDOW]):.2g} % of the l1 violation "
@@ -656,13 +659,7 @@ def solve(problem: Problem, options: QPOptions, callbacks=()) -> SolverResult:
             if est is not None and evaluate(p, F.q_of(cur.x, p))["feasible"]:
                 # converged without another QP: the KKT test at the step's multipliers
                 it += 1
-                history.append({"iteration": it, "max_zmp_violation_m": cur.zmp,
-                                "max_momentum_violation": cur.mom, "max_swing_ankle_error_m": cur.ankle,
-                                "objective": cur.f, "violation_l1": cur.viol, "penalty": mu,
-                                "merit": cur.f + mu * cur.viol, "trust_radius": delta,
-                                "qp_status": "not solved (KKT test)", "qp_solves": 0, "osqp_iterations": 0,
-                                "accepted": False, "kkt_step_estimate_rad": est})
-                _emit(callbacks, history[-1])
+                last_row(cur, "not solved (KKT test)", kkt_step_estimate_rad=est)
                 status = "converged"
                 message = (f"violations within tolerance; KKT test at the last step's multipliers: "
                            f"next step estimated {est:.2e} rad")
