@@ -16,6 +16,7 @@ import numpy as np
 
 import snapopt
 from snapopt.model import load_model
+from snapopt.problem import snapshot_angles
 
 
 
@@ -127,6 +128,12 @@ def tiny_foot_model(tight_limits=False):
             if "joint" in link:
                 vals = [math.degrees(s.angles[link["joint"]]) for s in snaps]
                 link["limits"] = [min(vals), max(vals)]
+        ys = snapshot_angles(snapopt.load_motion("walk"), load_model("paper"))
+        joints = load_model("paper").joints
+        for foot in d.get("feet", []):   # a foot's own ankle: the range of its sole-flat angles
+            if "limits" in foot:
+                vals = np.degrees(ys[:, joints.index(foot["joint"])])
+                foot["limits"] = [float(vals.min()), float(vals.max())]
     return d
 
 

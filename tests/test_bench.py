@@ -133,8 +133,9 @@ def test_family_is_seeded_and_clipped():
     lim = np.degrees(p.limits)
     for inst in ia:
         for snap in inst["snapshots_deg"]:
+            assert set(snap["angles"]) == set(base)   # ankle_sw stays left out (its sole flat)
             for j, (lo, hi) in zip(p.joints, lim):
-                assert lo <= snap["angles"][j] <= hi
+                assert j not in snap["angles"] or lo <= snap["angles"][j] <= hi
         mid = inst["snapshots_deg"][1]["angles"]
         assert max(abs(mid[j] - base[j]) for j in base) <= 5.0 + 1e-9
     # every valid draw is used; the rejected ones are recorded with their reason

@@ -105,6 +105,11 @@ CASES = {
     "motion_band_negative.toml": ("band", ["must be > 0", "got -0.02"]),
     "motion_band_absolute_zero.toml": ("band_absolute", ["must be > 0", "got 0"]),
     "motion_band_and_band_absolute.toml": ("band", ["either band", "or band_absolute", "not both"]),
+    # contact lists of a walk (supports.py)
+    "motion_contacts_overlap.toml": ("contacts[2]", ["overlaps contacts[1]", "foot 'left'"]),
+    "motion_contacts_no_foot_down.toml": ("contacts", ["no foot is on the ground from 1.4 s to 1.5 s"]),
+    "motion_contacts_footprint_moves.toml": ("contacts[2].x", ["moves during its contact", "foot 'left'"]),
+    "motion_contacts_step_too_long.toml": ("contacts[2].x", ["longer than the legs reach", "1.6 m"]),
 }
 
 
@@ -625,7 +630,7 @@ def test_check_follows_a_models_default_motion(tmp_path, capsys):
     bad.write_text(src.replace('default_motion = "walk"', 'default_motion = "nope"'))
     code, _, err = cli(["check", bad], capsys)
     assert code == 2 and err.strip() == (f"error: {bad}: default_motion: nope: no bundled motion of that name "
-                                         "(bundled: kid_walk, walk)")
+                                         "(bundled: kid_walk, kid_walk3, walk, walk3)")
     offset = tmp_path / "offset.toml"     # a foot window ahead of the ankle: heel < 0
     offset.write_text(src.replace("heel = 0.07", "heel = -0.02"))
     code, out, _ = cli(["check", offset], capsys)

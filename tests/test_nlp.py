@@ -36,7 +36,7 @@ def perturbed(problem, deg=2.0, seed=1, **changes):
     d.update(changes)
     rng = np.random.default_rng(seed)
     for snap in d["snapshots"][1:-1]:
-        for j in problem.joints:
+        for j in problem.model.link_joints:   # the feet's own ankles stay flat
             snap["angles"][j] = float(snap["angles"][j] + rng.uniform(-deg, deg))
     return snapopt.Problem(problem.model, motion_from_dict(d, source="perturbed"))
 

@@ -17,13 +17,19 @@ def test_spline_passes_through_the_snapshots(interp):
     for s in m.snapshots:
         k = int(round(s.t / p.dt))
         assert p.t[k] == pytest.approx(s.t)
-        np.testing.assert_allclose(p.q_ref[k], [s.angles[j] for j in p.joints], atol=1e-12)
+        np.testing.assert_allclose(p.q_ref[k, :9], [s.angles[j] for j in p.joints[:9]], atol=1e-12)
+        # ankle_sw is not in walk: the sole-flat angle. By the table (paper.toml), shank_sw
+        # points along ankle_st + knee_st + hip_st + 180 + hip_sw + knee_sw; its ankle-to-knee
+        # direction is that - 180, and a flat sole needs ankle_sw equal to it.
+        a = s.angles
+        assert p.q_ref[k, 9] == pytest.approx(a["ankle_st"] + a["knee_st"] + a["hip_st"] + a["hip_sw"]
+                                              + a["knee_sw"], abs=1e-12)
 
 
 def test_problem_arrays_and_band(walk_problem):
     p = walk_problem
     assert p.K == 100 and p.dt == pytest.approx(0.01)
-    assert p.q_ref.shape == (101, 9)
+    assert p.q_ref.shape == (101, 10) and p.joints[9] == "ankle_sw"
     np.testing.assert_allclose(p.zmp_lower, -0.07)
     np.testing.assert_allclose(p.zmp_upper, 0.14)
     # h_n = h_C / (M H V): M = 50 kg, H = 1.40 m, V = 0.27 m/s

@@ -209,6 +209,8 @@ def perturbed_family(problem, n: int, deg: float, seed: int):
         for s in base["snapshots"]:
             angles = {}
             for j in model.joints:   # a fixed order, so that a seed means the same draw
+                if j not in s["angles"]:  # a foot's ankle left out keeps its sole flat
+                    continue
                 a = float(s["angles"][j]) + float(rng.uniform(-deg, deg))
                 angles[j] = float(min(max(a, lim[j][0]), lim[j][1]))
             snaps.append({"t": s["t"], "angles": angles})

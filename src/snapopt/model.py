@@ -16,8 +16,9 @@ import numpy as np
 from .errors import InputError, Problems, did_you_mean, kind
 from .tomlio import read_toml, resolve
 
-_MODEL_KEYS = ("name", "H", "foot", "links", "masses", "swing_ankle", "default_motion", "description")
+_MODEL_KEYS = ("name", "H", "foot", "feet", "links", "masses", "swing_ankle", "default_motion", "description")
 _FOOT_KEYS = ("heel", "toe")
+_FEET_KEYS = ("name", "link", "joint", "heel", "toe", "ankle_height", "limits")
 _LINK_KEYS = ("name", "parent", "joint", "length", "attach", "offset", "limits")
 _MASS_KEYS = ("name", "link", "at", "mass")
 
@@ -48,6 +49,28 @@ class PointMass:
     link: str
     at: float
     mass: float
+
+
+@dataclass(frozen=True)
+class Foot:
+    """One foot: the end of the leg whose last link is ``link``.
+
+    On the root link (parent "ground") the ankle is the link's proximal end and ``joint`` is
+    that link's own joint; on any other link the ankle is its distal end and ``joint`` is the
+    foot's own ankle joint (a massless sole, declared in ``[[feet]]``, not carried by a link).
+    The ankle angle is physical: the direction of the shank from ankle to knee relative to
+    the sole's normal, whichever foot is on the ground. heel, toe: m from the ankle along
+    the sole; ankle_height: m from the sole up to the ankle; limits: rad.
+    """
+
+    name: str
+    link: str
+    joint: str
+    heel: float
+    toe: float
+    ankle_height: float = 0.0
+    limits: tuple[float, float] = (-math.pi, math.pi)
+    root: bool = False
 
 
 @dataclass(frozen=True)
@@ -83,13 +106,24 @@ class Model:
     masses: tuple[PointMass, ...]
     swing_ankle: str
     default_motion: str | None = None
+    feet: tuple[Foot, ...] = ()
     source: str = "<dict>"
     raw: dict = field(default_factory=dict, repr=False, compare=False)
 
     # ---- derived data ----
     @property
-    def joints(self) -> list[str]:
+    def link_joints(self) -> list[str]:
         return [l.joint for l in self.links if l.joint]
+
+    @property
+    def foot_joints(self) -> list[str]:
+        """The ankle joints of the feet that are not the root link's (massless soles), in [[feet]] order."""
+        return [f.joint for f in self.feet if not f.root]
+
+    @property
+    def joints(self) -> list[str]:
+        """Every joint: the links' in file order, then the feet's own ankle joints."""
+        return self.link_joints + self.foot_joints
 
     @property
     def n_joints(self) -> int:
@@ -111,7 +145,8 @@ class Model:
     @property
     def limits(self) -> np.ndarray:
         """[n, 2] joint limits in rad."""
-        return np.array([l.limits for l in self.links if l.joint], dtype=float)
+        return np.array([l.limits for l in self.links if l.joint] + [f.limits for f in self.feet if not f.root],
+                        dtype=float)
 
     def kinematics(self) -> Kinematics:
         names = [l.name for l in self.links]
@@ -152,6 +187,15 @@ class Model:
              "masses": [{"name": m.name, "link": m.link, "at": m.at, "mass": m.mass} for m in self.masses]}
         if self.default_motion:
             d["default_motion"] = self.default_motion
+        if self.feet:
+            d["feet"] = []
+            for f in self.feet:
+                e = {"name": f.name, "link": f.link, "joint": f.joint, "ankle_height": f.ankle_height}
+                if (f.heel, f.toe) != (self.heel, self.toe):   # else [foot]'s, the default
+                    e.update(heel=f.heel, toe=f.toe)
+                if not f.root:
+                    e["limits"] = [math.degrees(f.limits[0]), math.degrees(f.limits[1])]
+                d["feet"].append(e)
         return d
 
 
@@ -181,7 +225,8 @@ def model_from_dict(data: dict, source: str = "<dict>") -> Model:
     pr.string(data, "description", "", required=False)
     H = pr.number(data, "H", "", positive=True)
     default_motion = pr.string(data, "default_motion", "", required=False)
-    foot = pr.table(data, "foot", "", what="[foot] with heel and toe (m from the ankle)")
+    foot = pr.table(data, "foot", "", required="feet" not in data,
+                    what="[foot] with heel and toe (m from the ankle)")
     heel = toe = None
     if foot is not None:
         pr.unknown_keys(foot, _FOOT_KEYS, "foot")
@@ -273,13 +318,75 @@ def model_from_dict(data: dict, source: str = "<dict>") -> Model:
         if None not in (mname, link, at, mass):
             masses.append(PointMass(mname, link, at, mass))
 
-    swing = pr.string(data, "swing_ankle", "")
+    feet = _feet(pr, data, links, seen_links, heel, toe) if "feet" in data else ()
+    swing = pr.string(data, "swing_ankle", "", required=not feet)
+    if swing is None and feet:
+        swing = next((f.link for f in feet if not f.root), None)
     if swing is not None and raw_links and swing not in seen_links:
         pr.add("swing_ankle", f"undefined link {swing!r}: no link has that name"
                f"{did_you_mean(swing, sorted(seen_links))}")
     pr.raise_if_any()
+    if feet and foot is None:       # the single-support bounds are the root foot's
+        heel, toe = next((f.heel, f.toe) for f in feet if f.root)
     return Model(name=name, H=H, heel=heel, toe=toe, links=tuple(links), masses=tuple(masses),
-                 swing_ankle=swing, default_motion=default_motion, source=source, raw=data)
+                 swing_ankle=swing, default_motion=default_motion, feet=feet, source=source, raw=data)
+
+
+def _feet(pr: Problems, data: dict, links: list[Link], names_in_file: set, heel, toe) -> tuple[Foot, ...]:
+    """The [[feet]] array: exactly two feet, one on the root link and one at the distal end
+    of another link; heel, toe default to [foot]'s, ankle_height to 0."""
+    raw = pr.tables(data, "feet")
+    if isinstance(data.get("feet"), (list, tuple)) and len(data["feet"]) != 2:
+        pr.add("feet", f"need exactly two feet (one on the root link, one at the end of the other leg), "
+               f"got {len(data['feet'])}")
+    by_name = {l.name: l for l in links}
+    link_joints = {l.joint for l in links if l.joint}
+    out, names, on_root = [], set(), 0
+    for i, t in raw:
+        w = f"feet[{i}]"
+        pr.unknown_keys(t, _FEET_KEYS, w)
+        fname = pr.string(t, "name", w)
+        lname = pr.string(t, "link", w)
+        joint = pr.string(t, "joint", w, required=False)
+        # [foot]'s heel and toe are the default (a problem there is reported there once)
+        fh = pr.number(t, "heel", w, required="foot" not in data, default=heel)
+        ft = pr.number(t, "toe", w, required="foot" not in data, default=toe)
+        ah = pr.number(t, "ankle_height", w, required=False, default=0.0, nonneg=True)
+        if fh is not None and ft is not None and fh + ft <= 0:
+            pr.add(w, f"heel + toe must be > 0 (the foot has no length), got {fh:g} + {ft:g}")
+            fh = None
+        if fname is not None:
+            if fname in names:
+                pr.add(f"{w}.name", f"duplicate foot name {fname!r}")
+            names.add(fname)
+        link = by_name.get(lname) if lname is not None else None
+        if lname is not None and lname not in names_in_file and names_in_file:
+            pr.add(f"{w}.link", f"undefined link {lname!r}: no link has that name"
+                   f"{did_you_mean(lname, sorted(names_in_file))}")
+        root = link is not None and link.parent == "ground"
+        lim = (-180.0, 180.0)
+        if link is not None and root:
+            on_root += 1
+            if "limits" in t:
+                pr.add(f"{w}.limits", f"the root link's foot uses the limits of joint {link.joint!r} "
+                       f"(links[].limits); leave limits out here")
+            if link.joint is None:
+                pr.add(f"{w}.link", f"root link {lname!r} has no joint: its foot needs an ankle joint")
+            elif joint is not None and joint != link.joint:
+                pr.add(f"{w}.joint", f"the foot on the root link {lname!r} uses its joint {link.joint!r}, "
+                       f"got {joint!r}")
+            joint = link.joint
+        elif link is not None:
+            if joint is None:
+                pr.add(f"{w}.joint", "missing required field (the foot's ankle joint, a new joint name)")
+            elif joint in link_joints:
+                pr.add(f"{w}.joint", f"joint {joint!r} already belongs to a link: name the foot's own ankle joint")
+            lim = _limits(pr, t, w, jointed=True)
+        if None not in (fname, link, joint, fh, ft, ah, lim):
+            out.append(Foot(fname, lname, joint, fh, ft, ah, (math.radians(lim[0]), math.radians(lim[1])), root))
+    if len(raw) == 2 and on_root != 1 and len(out) == 2:
+        pr.add("feet", f"exactly one foot must be on the root link (parent = \"ground\"), found {on_root}")
+    return tuple(out) if len(out) == 2 else ()
 
 
 def _cycle(start: str, parent_of: dict) -> list[str] | None:

@@ -5,11 +5,12 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from . import rooting, supports as supports_
 from .errors import InputError, Problems, did_you_mean, kind
 from .tomlio import read_toml, resolve
 
 _MOTION_KEYS = ("name", "model", "description", "duration", "sample_time", "V", "band",
-                "band_absolute", "height", "interpolation", "snapshots")
+                "band_absolute", "height", "interpolation", "snapshots", "contacts", "steps")
 _SNAP_KEYS = ("t", "angles")
 INTERPOLATIONS = ("cubic", "pchip", "linear")
 HEIGHTS = ("stature", "cm")
@@ -44,6 +45,7 @@ class Motion:
     height: str = "stature"
     interpolation: str = "cubic"
     model: str | None = None
+    supports: tuple = ()     # supports.Contact list, or the [steps] short form (supports.py)
     source: str = "<dict>"
     raw: dict = field(default_factory=dict, repr=False, compare=False)
 
@@ -56,13 +58,38 @@ class Motion:
                            for s in self.snapshots]}
         if self.model:
             d["model"] = self.model
+        if self.supports and isinstance(self.supports[0], supports_.Contact):
+            d["contacts"] = [{"foot": c.foot, "x": c.x, "from": c.t_from, "to": c.t_to} for c in self.supports]
+        elif self.supports:
+            st = self.supports[0]
+            d["steps"] = {"first": st.first, "lengths": list(st.lengths), "single": st.single,
+                          "double": st.double, "start": st.start, "x": st.x}
         return d
 
     def check_against(self, model) -> None:
-        """Check that the snapshots name exactly the model's joints, inside their limits."""
+        """Check that the snapshots name exactly the model's joints, inside their limits, and
+        that the supports (if any) are a valid contact list for the model's feet."""
         pr = Problems(self.source)
         _check_snapshots(pr, list(enumerate(self.snapshots)), model)
         pr.raise_if_any()
+        self.contacts(model)
+
+    def contacts(self, model) -> tuple:
+        """The contact list (supports.Contact, the short form expanded) for ``model``, validated;
+        () when the motion gives no supports."""
+        if not self.supports:
+            return ()
+        if not model.feet:
+            field = "contacts" if isinstance(self.supports[0], supports_.Contact) else "steps"
+            raise InputError(f"{self.source}: {field}: model {model.name!r} declares no [[feet]]: "
+                             "a walk needs a model with two feet")
+        try:
+            contacts = supports_.expand(self.supports, [f.name for f in model.feet], self.duration)
+        except InputError as e:
+            raise InputError(f"{self.source}: {e}") from None
+        supports_.check(contacts, model, self.duration, self.source,
+                        supports_.reach(model, rooting.foot_rows(model)))
+        return contacts
 
 
 def _check_snapshots(pr: Problems, snaps, model) -> None:
@@ -80,7 +107,8 @@ def _check_snapshots(pr: Problems, snaps, model) -> None:
                 if not lo - 1e-12 <= v <= hi + 1e-12:
                     pr.add(f"{w}.{k}", f"{math.degrees(v):g} deg is outside the joint limits "
                            f"[{math.degrees(lo):g}, {math.degrees(hi):g}] of model {model.name!r}")
-        missing = [j for j in joints if j not in s.angles]
+        # a foot's own ankle joint may be left out: it then keeps that sole flat (problem.py)
+        missing = [j for j in model.link_joints if j not in s.angles]
         if missing:
             pr.add(w, f"missing joint{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
                    f"(every snapshot gives every joint of model {model.name!r})")
@@ -169,9 +197,10 @@ def motion_from_dict(data: dict, source: str = "<dict>", model=None) -> Motion:
         if abs(ts[0]) > 1e-9 or abs(ts[-1] - duration) > 1e-9:
             pr.add("snapshots", f"the first snapshot must be at t = 0 and the last at t = duration "
                    f"({duration:g} s); got {ts[0]:g} s and {ts[-1]:g} s")
+    sup = supports_.parse(pr, data, duration) or ()
     if model is not None:
         _check_snapshots(pr, snaps, model)
     pr.raise_if_any()
     return Motion(name=name, duration=duration, snapshots=tuple(s for _, s in snaps), sample_time=dt,
                   V=V, band=band, band_kind=kind_, height=height, interpolation=interp,
-                  model=model_name, source=source, raw=data)
+                  model=model_name, supports=tuple(sup), source=source, raw=data)

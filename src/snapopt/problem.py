@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 from scipy.interpolate import CubicSpline, PchipInterpolator, make_interp_spline
 
-from . import physics
+from . import physics, rooting, supports
 from .errors import InputError
 from .model import Model, load_model
 from .motion import MAX_SAMPLES, Motion, load_motion
@@ -15,6 +15,7 @@ from .motion import MAX_SAMPLES, Motion, load_motion
 ZMP_TOL = 1e-4       # m
 MOMENTUM_TOL = 1e-4  # in the band's units (h_n for a normalised band)
 ANKLE_TOL = 1e-3     # m, swing-ankle path
+PITCH_TOL = 1e-3     # rad, a foot's sole pitch off its task (flat on the ground) in a walk
 GROUND_TOL = 1e-3    # m, how far below z = 0 the reference swing ankle may dip
 SMOOTHNESS = 1e-6    # s^4, default lambda of the objective
 
@@ -49,10 +50,32 @@ def check_sample_time(dt, duration: float, field: str = "sample_time", what: str
     return dt
 
 
-def interpolate(motion: Motion, joints: list[str], t: np.ndarray) -> np.ndarray:
-    """The snapshots splined in joint space (scipy.interpolate), sampled at ``t``: [len(t), n] rad."""
+def snapshot_angles(motion: Motion, model: Model) -> np.ndarray:
+    """The snapshots' angles [S, n] rad in the model's joint order. A foot's own ankle joint
+    left out of a snapshot is the angle that puts that sole flat with the model's root foot
+    on the ground (docs/formats.md)."""
+    joints = model.joints
+    ys = np.array([[s.angles.get(j, 0.0) for j in joints] for s in motion.snapshots], dtype=float)
+    for f, foot in enumerate(model.feet):
+        if foot.root:
+            continue
+        j = joints.index(foot.joint)
+        gap = np.array([foot.joint not in s.angles for s in motion.snapshots])
+        if gap.any():
+            ys[gap, j] = rooting.flat_angle(model, ys[gap], f)
+    return ys
+
+
+def interpolate(motion: Motion, joints, t: np.ndarray) -> np.ndarray:
+    """The snapshots splined in joint space (scipy.interpolate), sampled at ``t``: [len(t), n] rad.
+
+    ``joints``: the model (whose snapshot_angles are splined) or a list of joint names that
+    every snapshot gives."""
     ts = np.array([s.t for s in motion.snapshots])
-    ys = np.array([[s.angles[j] for j in joints] for s in motion.snapshots])
+    if isinstance(joints, Model):
+        ys = snapshot_angles(motion, joints)
+    else:
+        ys = np.array([[s.angles[j] for j in joints] for s in motion.snapshots])
     if motion.interpolation == "pchip":
         f = PchipInterpolator(ts, ys, axis=0)
     elif motion.interpolation == "linear" or len(ts) == 2:
@@ -95,16 +118,27 @@ class Problem:
                        f"using {self.dt:.6g} s (K = {self.K})", SampleTimeWarning)
         self.t = np.linspace(0.0, m.duration, self.K + 1)
         self.joints = self.model.joints
-        self.q_ref = interpolate(m, self.joints, self.t)
+        self.q_ref = interpolate(m, self.model, self.t)
         self.limits = self.model.limits
         self.q_ref = np.clip(self.q_ref, self.limits[:, 0], self.limits[:, 1])
         self.q_start, self.q_end = self.q_ref[0].copy(), self.q_ref[-1].copy()
         self.kin = self.model.kinematics()
         self.w = self.model.mass_vector
-        self.zmp_lower = np.full(self.K + 1, -self.model.heel)
-        self.zmp_upper = np.full(self.K + 1, self.model.toe)
-        ax, az = physics.ankle_position(self.kin, self.q_ref)
-        self.ankle_ref = np.hstack([ax, az])
+        # kinematics rooted at each foot (rooting.py); rooted(model, 0) is the model's own
+        self.kins = [rooting.rooted(self.model, f) for f in range(max(1, len(self.model.feet)))]
+        self._root_of_kin = {id(k): f for f, k in enumerate(self.kins)}
+        self.root = np.zeros(self.K + 1, dtype=int)     # the foot the kinematics stand on, per sample
+        self.origin = np.zeros((self.K + 1, 2))          # its footprint's ankle (x, z), world frame
+        self.contacts = m.contacts(self.model)
+        self.pitch_ref = None                            # [K+1] rad: the task foot's sole pitch (walks)
+        if self.contacts:
+            self._walk_arrays()
+            az = self.ankle_ref[:, 1:2] - self.model.feet[0].ankle_height
+        else:
+            self.zmp_lower = np.full(self.K + 1, -self.model.heel)
+            self.zmp_upper = np.full(self.K + 1, self.model.toe)
+            ax, az = physics.ankle_position(self.kin, self.q_ref)
+            self.ankle_ref = np.hstack([ax, az])
         low = int(np.argmin(az[:, 0]))
         if az[low, 0] < -GROUND_TOL:
             # A warning, not an error (docs/formats.md): the path is still a valid task, and
@@ -129,6 +163,7 @@ class Problem:
         self.zmp_tol = min(ZMP_TOL, 0.01 * (self.model.heel + self.model.toe))
         self.momentum_tol = min(MOMENTUM_TOL, 0.01 * self.band_n)
         self.ankle_tol = ANKLE_TOL
+        self.pitch_tol = PITCH_TOL
         self.weights = np.ones(len(self.joints)) if weights is None else np.asarray(weights, float)
         if (self.weights.shape != (len(self.joints),) or not np.all(np.isfinite(self.weights))
                 or np.any(self.weights < 0)):
@@ -136,6 +171,108 @@ class Problem:
         self.smoothness = float(smoothness)
         if not math.isfinite(self.smoothness) or self.smoothness < 0:
             raise InputError(f"smoothness: must be a finite number >= 0 (s^4), got {smoothness!r}")
+
+    def _walk_arrays(self) -> None:
+        """Per-sample arrays of a walk from its contact list (supports.Plan): the root foot and
+        its footprint, the ZMP bounds in the world frame, and the task of the other foot
+        (``ankle_ref`` [K+1, 2] m and ``pitch_ref`` [K+1] rad): on the ground, its footprint
+        and a flat sole; swinging, its reference path (the reference posture rooted at the
+        stance footprint) blended to leave and land on its footprints flat."""
+        feet = self.model.feet
+        plan = supports.Plan.build(self.contacts, self.model, self.t)
+        self.plan = plan
+        k = np.arange(self.K + 1)
+        self.root = plan.root.copy()
+        h = np.array([f.ankle_height for f in feet])
+        self.origin = np.stack([plan.footprint[k, self.root], h[self.root]], axis=1)
+        self.zmp_lower, self.zmp_upper = plan.zmp_lower.copy(), plan.zmp_upper.copy()
+        other = 1 - self.root
+        target = np.zeros((self.K + 1, 3))
+        for g, foot in enumerate(feet):
+            mine = other == g
+            if not np.any(mine):
+                continue
+            ax, az = self.foot_ankle(self.q_ref, g)
+            ref = np.concatenate([np.hstack([ax, az]), self.foot_pitch(self.q_ref, g)[:, None]], axis=1)
+            path = supports.swing_blend(self.t, self.contacts, foot.name, ref,
+                                        lambda c, hg=foot.ankle_height: np.array([c.x, hg, 0.0]))
+            on = mine & plan.contact[:, g]
+            path[on] = np.stack([plan.footprint[on, g], np.full(on.sum(), foot.ankle_height),
+                                 np.zeros(on.sum())], axis=1)
+            target[mine] = path[mine]
+        self.ankle_ref = target[:, :2].copy()
+        self.pitch_ref = target[:, 2].copy()
+
+    # ---- world-frame kinematics with the per-sample root (rooting.py) ----
+    def _by_root(self, q, fn, with_root=False):
+        """fn(kin, q_rows) (with_root: fn(kin, q_rows, root)) evaluated with each sample's
+        rooted kinematics; q [K+1, n] or the interior samples [K-1, n]."""
+        if with_root:
+            return self._by_root(q, lambda kin, qq: fn(kin, qq, self._root_of_kin[id(kin)]))
+        q = np.asarray(q, float)
+        roots = self.root if len(q) == self.K + 1 else self.root[1:-1]
+        if len(self.kins) == 1 or np.all(roots == roots[0]):
+            return fn(self.kins[int(roots[0]) if len(roots) else 0], q)
+        parts = {f: fn(self.kins[f], q[roots == f]) for f in np.unique(roots)}
+        first = next(iter(parts.values()))
+        outs = []
+        for i in range(len(first)):
+            a = np.zeros((len(q),) + first[i].shape[1:])
+            for f, v in parts.items():
+                a[roots == f] = v[i]
+            outs.append(a)
+        return tuple(outs)
+
+    def _origin_of(self, q):
+        return self.origin if len(q) == self.K + 1 else self.origin[1:-1]
+
+    def positions(self, q):
+        """Point-mass positions (x, z) [.., N] in the world frame (x forward, z up, z = 0 the floor)."""
+        x, z = self._by_root(q, physics.mass_positions)
+        o = self._origin_of(q)
+        return x + o[:, :1], z + o[:, 1:]
+
+    def task_ankle(self, q):
+        """The task foot's ankle (x, z) [.., 1] in the world frame: the swing ankle in single
+        support (the foot that is not the root in a walk)."""
+        x, z = self._by_root(q, physics.ankle_position)
+        o = self._origin_of(q)
+        return x + o[:, :1], z + o[:, 1:]
+
+    def task_pitch(self, q):
+        """Sole pitch [..] (rad) of the task foot (the one that is not the root)."""
+        return self._pitch(q, lambda f: 1 - f)
+
+    def foot_pitch(self, q, g: int):
+        """Sole pitch [..] (rad, 0 flat, + toe down) of foot ``g`` (model.feet order)."""
+        return self._pitch(q, lambda f: g)
+
+    def _pitch(self, q, which):
+        q = np.asarray(q, float)
+        roots = self.root if len(q) == self.K + 1 else self.root[1:-1]
+        out = np.zeros(len(q))
+        for f in np.unique(roots):
+            sel = roots == f
+            out[sel] = rooting.pitch(self.model, q[sel], which(int(f)), int(f))
+        return out
+
+    def foot_ankle(self, q, g: int):
+        """Ankle (x, z) [.., 1] of foot ``g`` in the world frame, whichever foot is the root."""
+        rows = rooting.foot_rows(self.model)
+        x, z = self._by_root(q, lambda kin, qq, f: physics.points(
+            kin, qq, (rows[g].row - rows[f].row)[None, :]), with_root=True)
+        o = self._origin_of(q)
+        return x + o[:, :1], z + o[:, 1:]
+
+    def link_ends(self, q):
+        """Each link's proximal and distal ends (x0, z0, x1, z1) [K+1, L] in the world frame."""
+        def ends(kin, qq):
+            a = physics.points(kin, qq, kin.prox)
+            b = physics.points(kin, qq, kin.dist)
+            return a[0], a[1], b[0], b[1]
+        x0, z0, x1, z1 = self._by_root(q, ends)
+        o = self._origin_of(q)
+        return x0 + o[:, :1], z0 + o[:, 1:], x1 + o[:, :1], z1 + o[:, 1:]
 
     def _warn(self, msg: str, category) -> None:
         """Keep ``msg`` in ``warnings`` (and so in solution.json) and issue it."""
@@ -148,8 +285,9 @@ class Problem:
 
     @property
     def shape_key(self) -> tuple:
-        """What fixes the shape of a built solver: the model, K and the weights."""
-        return (repr(self.model.to_dict()), self.K, tuple(self.weights), self.smoothness)
+        """What fixes the shape of a built solver: the model, K, the weights and whether it is
+        a walk (whose roots, footprints and bounds are parameters)."""
+        return (repr(self.model.to_dict()), self.K, tuple(self.weights), self.smoothness, bool(self.contacts))
 
     def objective(self, q: np.ndarray) -> float:
         """sum_k ||W(q^k - q_ref^k)||^2 + lambda sum_k ||(q^{k+1} - 2q^k + q^{k-1})/dt^2||^2, k = 1..K-1."""
