@@ -16,7 +16,7 @@ def test_solve_defaults_writes_all_files(tmp_path, capsys):
         assert (out / name).stat().st_size > 0, name
     assert (out / "zmp.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     d = json.loads((out / "solution.json").read_text())
-    assert d["schema"] == "snapopt.solution/1" and d["feasible"] is True and d["status"] == "converged"
+    assert d["schema"] == "snapopt.solution/2" and d["feasible"] is True and d["status"] == "converged"
     text = capsys.readouterr().out
     assert "converged" in text and "max ZMP violation" in text
     assert not list(out.glob("*.tmp*"))

@@ -28,7 +28,7 @@ def test_schema_keys(saved):
     _, d = saved
     for key in REQUIRED:
         assert key in d, key
-    assert d["schema"] == "snapopt.solution/1"
+    assert d["schema"] == "snapopt.solution/2"
     K1, n = len(d["time"]), len(d["joints"])
     assert np.array(d["q"]).shape == (K1, n)
     assert np.array(d["points"]["x"]).shape == (K1, len(d["points"]["names"]))
@@ -72,7 +72,7 @@ def test_trajectory_csv(saved, walk_iterative):
 
 
 def test_weights_and_smoothness_survive_a_round_trip(tmp_path):
-    p = snapopt.Problem("paper", "walk", weights=[3.0] * 9, smoothness=1e-4)
+    p = snapopt.Problem("paper", "walk", weights=[3.0] * 10, smoothness=1e-4)
     sol = snapopt.solve(p)
     sol.save(tmp_path)
     back = snapopt.load_solution(tmp_path)
@@ -160,3 +160,26 @@ def test_message_none_is_empty_and_warnings_survive_loading(tmp_path):
         w.simplefilter("error")                    # loading repeats no warning ...
         back = snapopt.load_solution(tmp_path)
     assert back.problem.warnings == p.warnings and "K = 67" in p.warnings[0]   # ... but keeps them
+
+
+def test_a_schema_1_file_still_loads(saved, walk_iterative, tmp_path):
+    """A snapopt.solution/1 file (written before the models had feet: nine joints, no
+    [[feet]], none of the /2 keys) loads and re-evaluates to the same answer."""
+    _, d = saved
+    old = json.loads(json.dumps(d))
+    old["schema"] = "snapopt.solution/1"
+    for key in ("links", "feet", "supports", "stance"):
+        old.pop(key)
+    old["model"].pop("feet")
+    j = old["joints"].index("ankle_sw")
+    old["joints"].pop(j)
+    old["weights"].pop(j)
+    for key in ("q", "q_ref"):
+        old[key] = [row[:j] + row[j + 1:] for row in old[key]]
+    path = tmp_path / "solution.json"
+    path.write_text(json.dumps(old))
+    back = snapopt.load_solution(path)
+    assert back.problem.n == 9 and not back.problem.model.feet
+    np.testing.assert_allclose(back.q, walk_iterative.q[:, :9], rtol=0, atol=0)
+    np.testing.assert_allclose(back.zmp, walk_iterative.zmp, rtol=1e-12, atol=1e-12, equal_nan=True)
+    assert back.feasible == walk_iterative.feasible

@@ -34,9 +34,11 @@ def evaluate(problem: Problem, q: np.ndarray) -> dict:
     p = problem
     q = np.asarray(q, dtype=float)
     K = p.K
-    x, z = physics.mass_positions(p.kin, q)
-    ax, az = physics.ankle_position(p.kin, q)
+    x, z = p.positions(q)            # world frame, rooted at each sample's stance foot
+    ax, az = p.task_ankle(q)
     ankle = np.hstack([ax, az])
+    pitch_err = (np.abs(p.task_pitch(q) - p.pitch_ref) if p.pitch_ref is not None
+                 else np.zeros(K + 1))
     c = criteria(p, x, z)
     zmp, fz, h = (np.concatenate([[np.nan], c[k], [np.nan]]) for k in ("zmp", "Fz", "h"))
     hn = h / p.scale
@@ -53,6 +55,7 @@ def evaluate(problem: Problem, q: np.ndarray) -> dict:
         "max_momentum_violation": _max(mom_v),
         "rms_deviation_deg": math.degrees(float(np.sqrt(np.mean((q - p.q_ref) ** 2)))),
         "max_swing_ankle_error_m": _max(ankle_err),
+        "max_foot_pitch_error_rad": _max(pitch_err),
         "max_limit_violation_deg": math.degrees(_max(lim_v)),
         "objective": p.objective(q) if np.all(np.isfinite(q)) else math.inf,
         "rms_joint_acceleration_rad_s2": float(np.sqrt(np.mean(acc**2))),
@@ -62,6 +65,7 @@ def evaluate(problem: Problem, q: np.ndarray) -> dict:
     feasible = (finite and metrics["max_zmp_violation_m"] <= p.zmp_tol
                 and metrics["max_momentum_violation"] <= p.momentum_tol
                 and metrics["max_swing_ankle_error_m"] <= p.ankle_tol + 1e-9
+                and metrics["max_foot_pitch_error_rad"] <= p.pitch_tol + 1e-12
                 and metrics["max_limit_violation_deg"] <= math.degrees(LIMIT_TOL))
     return {"q": q, "x": x, "z": z, "ankle": ankle, "zmp": zmp, "fz": fz, "h": h, "hn": hn,
             "cm": np.hstack([xc, zc]), "zmp_violation": zmp_v, "momentum_violation": mom_v,

@@ -41,8 +41,12 @@ def zmp_figure(sol):
     ax = fig.add_subplot()
     ax.plot(p.t, sol.initial["zmp"] * 100, "--", color="0.5", label="initial (interpolated)")
     ax.plot(p.t, sol.zmp * 100, color="C0", lw=1.8, label=f"final ({sol.solver})")
-    ax.plot(p.t, p.zmp_upper * 100, color="C3", lw=1, label=f"toe bound (+{p.model.toe * 100:g} cm)")
-    ax.plot(p.t, p.zmp_lower * 100, color="C2", lw=1, label=f"heel bound (−{p.model.heel * 100:g} cm)")
+    if p.contacts:   # a walk: the bounds step with the supports (world frame)
+        ax.step(p.t, p.zmp_upper * 100, where="mid", color="C3", lw=1, label="front toe of the support region")
+        ax.step(p.t, p.zmp_lower * 100, where="mid", color="C2", lw=1, label="rear heel of the support region")
+    else:
+        ax.plot(p.t, p.zmp_upper * 100, color="C3", lw=1, label=f"toe bound (+{p.model.toe * 100:g} cm)")
+        ax.plot(p.t, p.zmp_lower * 100, color="C2", lw=1, label=f"heel bound (−{p.model.heel * 100:g} cm)")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("ZMP x [cm]")
     ax.set_title(_title(sol), fontsize=9)
@@ -114,9 +118,55 @@ def _draw_posture(ax, p, q, zmp, dx=0.0, color="k"):
         ax.plot([zmp + dx], [0], marker="^", color="C3", ms=5, zorder=4)
 
 
-def stick_figure(sol, frames=12, spacing=1 / 14):
-    """Frames of the final motion, 1/14 s apart, side by side (paper Fig. 10)."""
+def _draw_walk_frame(ax, p, ends, x, z, zmp, k, color, level):
+    """One frame of a walk in the world frame: the links, the masses, the ZMP and the
+    support region of sample k drawn as a bar just under the floor at depth ``level``."""
+    x0, z0, x1, z1 = (e[k] for e in ends)
+    for a, b, c, d in zip(x0, z0, x1, z1):
+        ax.plot([a, c], [b, d], "-", color=color, lw=1.3, solid_capstyle="round")
+    ax.scatter(x[k], z[k], s=4 + 40 * p.w / p.w.max(), color=color, zorder=3)
+    ax.plot([p.zmp_lower[k], p.zmp_upper[k]], [level, level], color=color, lw=3, solid_capstyle="butt")
+    if np.isfinite(zmp):
+        ax.plot([zmp], [level], marker="^", color="C3", ms=4, zorder=4)
+
+
+def _draw_footprints(ax, p):
+    """Every contact's sole on the floor (grey)."""
+    feet = {f.name: f for f in p.model.feet}
+    for c in p.contacts:
+        f = feet[c.foot]
+        ax.plot([c.x - f.heel, c.x + f.toe], [0, 0], color="0.55", lw=5, alpha=0.5, solid_capstyle="butt")
+
+
+def walk_stick_figure(sol, frames=12):
+    """A walk: frames evenly spread over the motion, in the world frame, travelling over the
+    footprints (grey); under the floor each frame's support region in its colour, ZMP ▲."""
     p = sol.problem
+    idx = [int(round(k)) for k in np.linspace(0, p.K, frames)]
+    ends = p.link_ends(sol.q)
+    x, z = sol.points
+    fig = _fig(11, 3.6)
+    ax = fig.add_subplot()
+    _draw_footprints(ax, p)
+    cmap = __import__("matplotlib").colormaps["viridis"]
+    depth = 0.012 * p.model.H
+    for i, k in enumerate(idx):
+        _draw_walk_frame(ax, p, ends, x, z, sol.zmp[k], k, cmap(i / max(frames - 1, 1)), -(i + 1) * depth)
+    ax.set_aspect("equal")
+    ax.axhline(0, color="0.7", lw=0.8, zorder=0)
+    ax.set_xlabel("x [m] (world)")
+    ax.set_ylabel("z [m]")
+    ax.set_title(f"{_title(sol)}: {frames} frames {p.t[idx[1]] - p.t[idx[0]]:.2f} s apart; grey: footprints, "
+                 "bars under the floor: each frame's support region, red ▲: ZMP", fontsize=8)
+    return fig
+
+
+def stick_figure(sol, frames=12, spacing=1 / 14):
+    """Frames of the final motion, 1/14 s apart, side by side (paper Fig. 10); a walk
+    travels over its footprints instead (walk_stick_figure)."""
+    p = sol.problem
+    if p.contacts:
+        return walk_stick_figure(sol, frames)
     idx = _frame_indices(p, frames, spacing)
     gap = 1.1 * (p.model.heel + p.model.toe) + 0.25 * p.model.H
     fig = _fig(11, 3.2)
@@ -145,8 +195,21 @@ def save_animation(sol, path: Path, fps: int = 25) -> Path:
     fig = _fig(4, 4)
     ax = fig.add_subplot()
 
+    if p.contacts:
+        ends = p.link_ends(sol.q)
+        x, z = sol.points
+        lo, hi = float(np.min(p.zmp_lower)), float(np.max(p.zmp_upper))
+
     def draw(k):
         ax.clear()
+        if p.contacts:   # a walk travels over its footprints, with its support region
+            _draw_footprints(ax, p)
+            _draw_walk_frame(ax, p, ends, x, z, sol.zmp[k], k, "k", -0.015 * p.model.H)
+            ax.set_xlim(lo - 0.4 * p.model.H, hi + 0.4 * p.model.H)
+            ax.set_ylim(-0.1 * p.model.H, 1.05 * p.model.H)
+            ax.set_aspect("equal")
+            ax.set_title(f"t = {p.t[k]:.2f} s", fontsize=9)
+            return
         _draw_posture(ax, p, sol.q[k], sol.zmp[k])
         ax.set_xlim(-0.6 * p.model.H, 0.6 * p.model.H)
         ax.set_ylim(-0.1 * p.model.H, 1.05 * p.model.H)

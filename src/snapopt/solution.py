@@ -16,7 +16,8 @@ from .atomic import atomic_write_text
 from .evaluate import evaluate
 from .problem import SMOOTHNESS, Problem
 
-SCHEMA = "snapopt.solution/1"
+SCHEMA = "snapopt.solution/2"
+SCHEMAS = ("snapopt.solution/1", SCHEMA)   # load_solution reads both
 STATUSES = ("converged", "max_iterations", "infeasible", "failed")
 
 
@@ -96,7 +97,8 @@ class Solution:
 
     @property
     def points(self) -> tuple[np.ndarray, np.ndarray]:
-        """Point-mass positions (x, z), each [K+1, N], m in frame O (names: problem.model.mass_names)."""
+        """Point-mass positions (x, z), each [K+1, N], m in the world frame (frame O, the
+        stance ankle, in single support without contacts; names: problem.model.mass_names)."""
         return self.evaluation["x"], self.evaluation["z"]
 
     @property
@@ -138,7 +140,9 @@ class Solution:
             "units": {"time": "s", "q": "rad", "points": "m", "zmp": "m", "mass": "kg", "gravity": "m/s^2",
                       "momentum.normalized": "1 (h_C,y / scale)" if p.motion.band_kind == "normalized"
                       else "kg m^2/s (absolute band, scale = 1)",
-                      "momentum.h_cy": "kg m^2/s", "momentum.scale": "kg m^2/s"},
+                      "momentum.h_cy": "kg m^2/s", "momentum.scale": "kg m^2/s",
+                      "links": "m", "feet.x": "m", "feet.z": "m", "feet.pitch": "rad", "supports.x": "m",
+                      "supports.z": "m", "supports.from": "s", "supports.to": "s"},
             "time": p.t,
             "joints": list(p.joints),
             "q": self.q,
@@ -150,6 +154,10 @@ class Solution:
             "points": {"names": p.model.mass_names, "mass": p.w, "x": e["x"], "z": e["z"]},
             "swing_ankle": {"x": e["ankle"][:, 0], "z": e["ankle"][:, 1],
                             "x_ref": p.ankle_ref[:, 0], "z_ref": p.ankle_ref[:, 1]},
+            "links": _links_block(p, self.q),
+            "feet": _feet_block(p, self.q),
+            "supports": _supports_block(p),
+            "stance": _stance_names(p),
             "zmp": _zmp_block(p, e),
             "momentum": _momentum_block(p, e),
             "initial": {"zmp": _zmp_block(p, self.initial), "momentum": _momentum_block(p, self.initial),
@@ -177,12 +185,17 @@ class Solution:
         p, e = self.problem, self.evaluation
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
+        feet = _feet_block(p, self.q)
         w.writerow(["t_s"] + [f"{j}_rad" for j in p.joints] + ["zmp_x_m", "zmp_lower_m", "zmp_upper_m",
-                   "h_n", "cm_x_m", "cm_z_m", "ankle_x_m", "ankle_z_m"])
+                   "h_n", "cm_x_m", "cm_z_m", "ankle_x_m", "ankle_z_m"]
+                   + [f"{f['name']}_{c}" for f in feet for c in ("x_m", "z_m", "pitch_rad")]
+                   + (["stance_foot"] if feet else []))
         for k in range(p.K + 1):
             row = [p.t[k], *self.q[k], e["zmp"][k], p.zmp_lower[k], p.zmp_upper[k], e["hn"][k],
                    e["cm"][k, 0], e["cm"][k, 1], e["ankle"][k, 0], e["ankle"][k, 1]]
-            w.writerow(["" if not math.isfinite(v) else repr(float(v)) for v in row])
+            row += [f[c][k] for f in feet for c in ("x", "z", "pitch")]
+            w.writerow(["" if not math.isfinite(v) else repr(float(v)) for v in row]
+                       + ([str(int(p.root[k]))] if feet else []))   # index in model.feet
         return buf.getvalue()
 
 
@@ -196,9 +209,43 @@ def _shortfalls(p: Problem, m: dict) -> list[str]:
     if not m["max_swing_ankle_error_m"] <= p.ankle_tol + 1e-9:
         out.append(f"swing ankle {m['max_swing_ankle_error_m'] * 1000:.3g} mm off its path "
                    f"(tolerance {p.ankle_tol * 1000:g} mm)")
+    if not m.get("max_foot_pitch_error_rad", 0.0) <= p.pitch_tol + 1e-12:
+        out.append(f"a foot's sole {m['max_foot_pitch_error_rad'] * 1000:.3g} mrad off its pitch "
+                   f"(tolerance {p.pitch_tol * 1000:g} mrad)")
     if m["max_limit_violation_deg"] > 0:
         out.append(f"a joint {m['max_limit_violation_deg']:.3g} deg beyond its limit")
     return out or ["non-finite values"]
+
+
+def _links_block(p: Problem, q) -> dict:
+    """Each link's proximal and distal end in the world frame, [K+1][L] (proximal and distal
+    as the model defines them, whichever foot is the root)."""
+    x0, z0, x1, z1 = p.link_ends(q)
+    return {"names": [l.name for l in p.model.links], "x0": x0, "z0": z0, "x1": x1, "z1": z1}
+
+
+def _feet_block(p: Problem, q) -> list:
+    """Each foot's ankle x, z (m) and sole pitch (rad, 0 flat) [K+1], world frame."""
+    out = []
+    for g, f in enumerate(p.model.feet):
+        x, z = p.foot_ankle(q, g)
+        out.append({"name": f.name, "link": f.link, "heel": f.heel, "toe": f.toe,
+                    "ankle_height": f.ankle_height, "x": x[:, 0], "z": z[:, 0], "pitch": p.foot_pitch(q, g)})
+    return out
+
+
+def _supports_block(p: Problem) -> list:
+    """The contact list as used: foot, footprint ankle x and z (m), closed interval [from, to] s."""
+    if p.contacts:
+        h = {f.name: f.ankle_height for f in p.model.feet}
+        return [c.to_dict(h[c.foot]) for c in p.contacts]
+    name = p.model.feet[0].name if p.model.feet else "stance"
+    return [{"foot": name, "x": 0.0, "z": 0.0, "from": 0.0, "to": float(p.t[-1])}]
+
+
+def _stance_names(p: Problem) -> list:
+    names = [f.name for f in p.model.feet] or ["stance"]
+    return [names[int(r)] for r in p.root]
 
 
 def _zmp_block(p: Problem, e: dict) -> dict:
@@ -244,8 +291,8 @@ def load_solution(path) -> Solution:
         raise InputError(f"{path}: not a solution.json: not UTF-8 text ({e.reason} at byte {e.start})") from None
     except OSError as e:
         raise InputError(f"{path}: cannot read solution: {e.strerror or e}") from None
-    if not isinstance(d, dict) or d.get("schema") != SCHEMA:
-        raise InputError(f"{path}: schema: expected {SCHEMA!r}, got {d.get('schema') if isinstance(d, dict) else None!r}")
+    if not isinstance(d, dict) or d.get("schema") not in SCHEMAS:
+        raise InputError(f"{path}: schema: expected {SCHEMA!r} (or {SCHEMAS[0]!r}), got {d.get('schema') if isinstance(d, dict) else None!r}")
     try:
         model = model_from_dict(d["model"], source=f"{path}:model")
         motion = motion_from_dict(d["motion"]["definition"], source=f"{path}:motion")

@@ -34,7 +34,7 @@ import time
 import numpy as np
 from scipy.linalg import solve_banded
 
-from .. import physics
+from .. import physics, rooting
 from ..errors import InputError
 from ..evaluate import criteria
 from ..problem import Problem
@@ -158,13 +158,21 @@ def _joint_step(p: Problem, q, dx, paper_exact: bool, vertical_weight: float = 0
     corrected too) and the joints inside their limits (active joints are frozen at the limit).
     """
     qi = q[1:-1]
-    J, Jz = physics.jacobians(p.kin, qi, p.kin.B)        # [K-1, N, n] each
+    # Jacobians of each sample's rooted kinematics (rooting.py; translation-free)
+    J, Jz = p._by_root(qi, lambda kin, qq: physics.jacobians(kin, qq, kin.B))   # [K-1, N, n] each
     if paper_exact:
         return (np.linalg.pinv(J) @ dx[..., None])[..., 0]
     n = p.n
-    Ja = physics.ankle_jacobian(p.kin, qi)              # [K-1, 2, n]
-    ax, az = physics.ankle_position(p.kin, qi)
+    Ja = p._by_root(qi, lambda kin, qq: (physics.ankle_jacobian(kin, qq),))[0]  # [K-1, 2, n]
+    ax, az = p.task_ankle(qi)
     ea = p.ankle_ref[1:-1] - np.hstack([ax, az])
+    if p.pitch_ref is not None:
+        # a walk: the task foot's sole pitch too (flat on the ground, its path in swing);
+        # pitch is affine in q, so its Jacobian is the constant row of rooting.pitch
+        Jp = _pitch_rows(p)[p.root[1:-1]]                                       # [K-1, n]
+        Ja = np.concatenate([Ja, Jp[:, None, :]], axis=1)
+        ea = np.concatenate([ea, (p.pitch_ref[1:-1] - p.task_pitch(qi))[:, None]], axis=1)
+    nt = Ja.shape[1]
     Jt = np.transpose(J, (0, 2, 1))
     H = Jt @ J + 1e-9 * np.eye(n)
     if vertical_weight:
@@ -173,13 +181,13 @@ def _joint_step(p: Problem, q, dx, paper_exact: bool, vertical_weight: float = 0
     free = np.ones_like(qi, dtype=bool)
     target = np.zeros_like(qi)
     for _ in range(3):
-        KKT = np.zeros((len(qi), n + 2, n + 2))
+        KKT = np.zeros((len(qi), n + nt, n + nt))
         KKT[:, :n, :n] = np.where(free[:, :, None] & free[:, None, :], H, 0.0)
         KKT[:, :n, n:] = np.where(free[:, :, None], np.transpose(Ja, (0, 2, 1)), 0.0)
         KKT[:, n:, :n] = np.where(free[:, None, :], Ja, 0.0)
         idx = np.arange(n)
         KKT[:, idx, idx] += np.where(free, 0.0, 1.0)
-        KKT[:, n:, n:] = -1e-10 * np.eye(2)  # keeps the system regular if frozen joints cost ankle rank
+        KKT[:, n:, n:] = -1e-10 * np.eye(nt)  # keeps the system regular if frozen joints cost ankle rank
         fixed = ~free
         tfix = np.where(fixed, target, 0.0)[..., None]
         rhs_top = np.where(free, g - (H @ tfix)[..., 0], target)
@@ -193,6 +201,12 @@ def _joint_step(p: Problem, q, dx, paper_exact: bool, vertical_weight: float = 0
         free &= ~over
         target = np.where(free, 0.0, np.clip(new, p.limits[:, 0], p.limits[:, 1]) - qi)
     return step
+
+
+def _pitch_rows(p: Problem) -> np.ndarray:
+    """d(task-foot pitch)/dq for each root foot [F, n] (the other foot's pitch, rooting.py)."""
+    rows = rooting.foot_rows(p.model)
+    return np.array([rows[1 - f].c - rows[f].c for f in range(len(rows))])
 
 
 def _bounded(step, limit, cap=True):
@@ -256,7 +270,7 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
     it = 0
     alpha = o["alpha"]
     while True:
-        x, z = physics.mass_positions(p.kin, q)
+        x, z = p.positions(q)
         zv, hv, Fz, mMy, h = _violations(p, x, z)
         zmax, hmax = float(zv.max()), float(hv.max())
         score = zmax / max(p.model.toe + p.model.heel, 1e-9) + hmax / max(p.band_n, 1e-12)
@@ -297,7 +311,7 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
         # momentum adaptation (eqs. 25-41), from the updated positions
         q1 = q.copy()
         q1[1:-1] += step
-        x, z = physics.mass_positions(p.kin, q1)
+        x, z = p.positions(q1)
         h = physics.momentum_trajectory(x, z, p.w, p.dt)
         if o["momentum_step"] == "paper":
             dx = _momentum_dx(p, x, z, h, alpha, o["momentum_margin"])
