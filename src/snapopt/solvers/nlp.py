@@ -42,7 +42,7 @@ import numpy as np
 import scipy.sparse as sps
 
 from ..errors import InputError
-from ..formulation import NG_PER, Formulation
+from ..formulation import Formulation
 from ..problem import Problem
 from ..solution import Solution
 from .cache import ShapeCache
@@ -206,7 +206,8 @@ def _build(problem: Problem) -> _Built:
     ins = [ca.SX.sym(st.name_in(i), st.sparsity_in(i)) for i in range(st.n_in())]
     fk, gk = st(*ins)
     v = ca.vertcat(*ins[:3])
-    sigma, lam = ca.SX.sym("sigma"), ca.SX.sym("lam", NG_PER)
+    ng_per = F.ng_per
+    sigma, lam = ca.SX.sym("sigma"), ca.SX.sym("lam", ng_per)
     Hk = ca.triu(ca.hessian(sigma * fk + ca.dot(lam, gk), v)[0])
     Jk = ca.jacobian(gk, v)
     stage_jac = ca.Function("stage_jac", ins, [Jk], {"cse": True})
@@ -217,13 +218,13 @@ def _build(problem: Problem) -> _Built:
         return np.where((s >= 1) & (s <= K - 1), (s - 1) * n + c % n, -1)
 
     spH, AH = _scatter(stage_hess.sparsity_out(0), m, (F.nx, F.nx), var, var, True)
-    spJ, AJ = _scatter(stage_jac.sparsity_out(0), m, (NG_PER * m, F.nx),
-                       lambda k, r: k * NG_PER + r, var, False)
+    spJ, AJ = _scatter(stage_jac.sparsity_out(0), m, (ng_per * m, F.nx),
+                       lambda k, r: k * ng_per + r, var, False)
     X, P = ca.MX.sym("x", F.nx), ca.MX.sym("p", F.n_p)
-    SIG, LAM = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", NG_PER * m)
+    SIG, LAM = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", ng_per * m)
     args = F.stage_args(X, P)
     par = ("thread", MAP_THREADS) if MAP_THREADS > 1 else ("serial",)
-    Hloc = stage_hess.map(m, *par)(*args, SIG, ca.reshape(LAM, NG_PER, m))
+    Hloc = stage_hess.map(m, *par)(*args, SIG, ca.reshape(LAM, ng_per, m))
     Jloc = stage_jac.map(m, *par)(*args)
     oracle = ca.Function("nlp", [F.x, F.p], [F.f, F.g], ["x", "p"], ["f", "g"])
     fns = {
