@@ -314,7 +314,31 @@ def test_walk3_iterative_is_feasible_and_contact_feet_stay_flat(model_name, moti
     assert sol.feasible and sol.status == "converged", sol.message
     # the reference broke the bounds: there was work to do
     assert sol.initial["metrics"]["max_zmp_violation_m"] > 0.01
-    # every contact foot flat at its footprint within 1 mm, by the table's own kinematics
+    check_walk(p, sol, model_name)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("solver", ["nlp", "qp"])
+@pytest.mark.parametrize("model_name, motion", [("paper", "walk3"), ("kid", "kid_walk3")])
+def test_walk3_nlp_and_qp_are_feasible_and_contact_feet_stay_flat(model_name, motion, solver):
+    p = snapopt.Problem(model_name, motion)
+    sol = snapopt.solve(p, solver=solver)
+    assert sol.feasible and sol.status == "converged", sol.message
+    check_walk(p, sol, model_name)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("solver", ["iterative", "nlp", "qp"])
+def test_cli_solve_walk3_exits_0(solver, tmp_path, capsys):
+    out = tmp_path / solver
+    assert main(["solve", "--motion", "walk3", "--solver", solver, "--out", str(out), "--no-plots", "-q"]) == 0
+    d = json.loads((out / "solution.json").read_text())
+    assert d["feasible"] is True and d["schema"] == "snapopt.solution/2"
+
+
+def check_walk(p, sol, model_name):
+    """Every contact foot flat at its footprint within 1 mm (by the table's own kinematics),
+    no sole through the floor, and the ZMP recomputed from the positions inside the bounds."""
     for k in range(0, p.K + 1, 3):
         stance = p.model.feet[p.root[k]].name
         _, feet = table_posture(model_name, angles(p, sol.q[k]), stance, tuple(p.origin[k]))

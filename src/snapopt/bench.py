@@ -583,6 +583,8 @@ def ipopt_version(casadi_version) -> str | None:
 def goals(rep) -> list[dict]:
     """The issue's targets, checked against this run's figures (stated for paper / walk at K = 100)."""
     pr = rep["problem"]
+    if pr["model"] == "paper" and pr["motion"] == "walk3":
+        return walk3_goals(rep)
     applies = pr["model"] == "paper" and pr["motion"] == "walk" and pr["K"] == 100
     head = {r["solver"]: r for r in rep["head_to_head"]["summary"]}
     fits = rep["scaling"]["fits"]
@@ -631,6 +633,31 @@ def goals(rep) -> list[dict]:
             add(text, "not measured" if r is None else f"family run at ±{pert:g} deg", None)
         else:
             add(text, f"{r['successes']}/{r['n']} = {r['success_rate']:.0%}", r["success_rate"] >= target)
+    return out
+
+
+WALK3_GOALS = (("iterative", 0.1), ("nlp", 0.3), ("qp", 0.3))   # s, paper / walk3 at dt = 10 ms
+
+
+def walk3_goals(rep) -> list[dict]:
+    """The walk's head-to-head targets (paper / walk3 at dt = 10 ms, K = 360): solve times of
+    feasible answers."""
+    pr = rep["problem"]
+    applies = pr["K"] == 360
+    head = {r["solver"]: r for r in rep["head_to_head"]["summary"]}
+    out = []
+    for s_, limit in WALK3_GOALS:
+        text = f"walk3: {s_} solve <= {limit * 1000:g} ms"
+        r = head.get(s_)
+        if r is None:
+            out.append({"goal": text, "measured": "not run", "met": None, "applies": applies})
+        elif r["solve_median_s"] is None:
+            out.append({"goal": text, "measured": f"no time ({r['status']})", "met": False, "applies": applies})
+        else:
+            v = r["solve_median_s"]
+            out.append({"goal": text, "measured": f"{_ms(v)} ms" + ("" if r["feasible"] else
+                        f" but not feasible ({r['status']})"), "met": v <= limit and bool(r["feasible"]),
+                        "applies": applies})
     return out
 
 
@@ -735,7 +762,8 @@ def markdown(rep) -> str:
               "and the NLP are feasible (their count in brackets)."]
     gl = rep["goals"]
     if gl and gl[0]["applies"]:
-        L += ["", "### Goals the numbers are held against (paper / walk, K = 100)", ""]
+        which = ("paper / walk3, K = 360" if rep["problem"]["motion"] == "walk3" else "paper / walk, K = 100")
+        L += ["", f"### Goals the numbers are held against ({which})", ""]
         if o["quick"] or o["repeat"] < 5 or len(rep["scaling"]["summary"]) < 4 * len(o["solvers"]):
             L += [f"Indicative only: repeat {o['repeat']}, {len(o['sample_times_s'])} sample time(s)"
                   f"{', family of ' + str(o['family']) if o['family'] else ', no family'}; "
