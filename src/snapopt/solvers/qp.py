@@ -297,7 +297,7 @@ class _Evaluator:
 
 class _Point:
     """What is evaluated at one iterate: g, J, f, grad f, the violations and the criteria."""
-    __slots__ = ("x", "g", "Jnz", "f", "grad", "v", "sigma", "viol", "zmp", "mom", "ankle", "finite")
+    __slots__ = ("x", "g", "Jnz", "f", "grad", "v", "sigma", "viol", "zmp", "mom", "ankle", "pitch", "finite")
 
     def __init__(self, ev: _Evaluator, x, lbg, ubg, ctx):
         self.x = x
@@ -308,12 +308,12 @@ class _Point:
         self.v = v_lo + v_hi
         self.sigma = np.where(v_hi > 0, -1.0, 1.0)
         self.viol = float(np.sum(self.v)) if self.finite else math.inf
-        self.zmp, self.mom, self.ankle = _criteria(self.g, ctx) if self.finite else (math.inf,) * 3
+        self.zmp, self.mom, self.ankle, self.pitch = _criteria(self.g, ctx) if self.finite else (math.inf,) * 4
 
 
 def _criteria(g, ctx):
-    """The evaluator's three maxima from g: ZMP violation (m), momentum violation (band units),
-    swing-ankle error (m).  g per sample is [zmp_lo, zmp_hi, h/band, ankle_x mm, ankle_z mm, ...]
+    """The evaluator's maxima from g: ZMP violation (m), momentum violation (band units),
+    swing-ankle error (m) and, in a walk, the task foot's pitch error (rad; else 0).  g per sample is [zmp_lo, zmp_hi, h/band, ankle_x mm, ankle_z mm, ...]
     (formulation.py); the ZMP rows are F_z (zmp - lo)/(M g) and F_z (hi - zmp)/(M g), whose
     sum is (hi - lo) F_z/(M g)."""
     G = g.reshape(-1, ctx["ng_per"])
@@ -322,7 +322,9 @@ def _criteria(g, ctx):
         zv = np.where(s > 0, np.maximum(np.maximum(-G[:, 0], -G[:, 1]), 0.0) * ctx["width"] / s, np.inf)
     mv = np.maximum(np.abs(G[:, 2]) - 1.0, 0.0) * ctx["band_n"]
     av = np.hypot(G[:, 3], G[:, 4]) / 1000.0
-    return float(np.max(zv)), float(np.max(mv)), float(np.max(av))
+    # a walk's seventh row: the task foot's sole pitch off its target, mrad -> rad
+    pv = np.abs(G[:, 6]) / 1000.0 if G.shape[1] > 6 else np.zeros(1)
+    return float(np.max(zv)), float(np.max(mv)), float(np.max(av)), float(np.max(pv))
 
 
 def _lin_viol(gl, lbg, ubg, tol=0.0):
@@ -366,7 +368,7 @@ def solve(problem: Problem, max_iter=None, osqp_options=None, verbose=False, **u
     def feasible(pt, factor=1.0):
         """Every criterion within ``factor`` times the evaluator's tolerance."""
         return (pt.zmp <= factor * problem.zmp_tol and pt.mom <= factor * problem.momentum_tol
-                and pt.ankle <= factor * problem.ankle_tol)
+                and pt.ankle <= factor * problem.ankle_tol and pt.pitch <= factor * problem.pitch_tol)
 
     def bounds(pt, delta, g=None):
         g = pt.g if g is None else g
