@@ -357,3 +357,17 @@ def check_walk(p, sol, model_name):
     az = (z[2:] - 2 * z[1:-1] + z[:-2]) / dt**2
     zmp = ((az + 9.81) * x[1:-1] - ax * z[1:-1]) @ w / ((az + 9.81) @ w)
     assert np.all(zmp >= p.zmp_lower[1:-1] - p.zmp_tol) and np.all(zmp <= p.zmp_upper[1:-1] + p.zmp_tol)
+
+
+def test_an_end_posture_off_its_footprint_is_a_warning():
+    """The first snapshot with the left knee bent 10 deg more lifts the left foot, which the
+    contacts put on the ground at t = 0: a FootprintWarning, and the task there is the fixed
+    posture's own (the end samples are not adapted)."""
+    from snapopt.problem import FootprintWarning
+    d = copy.deepcopy(snapopt.load_motion("walk3").raw)
+    d["snapshots"][0]["angles"]["knee_sw"] += 10.0
+    with pytest.warns(FootprintWarning, match=r"first snapshot holds foot 'left' \d+\.\d mm from its footprint"):
+        p = snapopt.Problem("paper", motion_from_dict(d, source="lifted.toml"))
+    ax, az = p.task_ankle(p.q_ref)
+    assert (ax[0, 0], az[0, 0]) == pytest.approx(tuple(p.ankle_ref[0]), abs=1e-15)
+    assert az[0, 0] > 0.01

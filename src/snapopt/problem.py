@@ -24,6 +24,10 @@ class GroundWarning(UserWarning):
     """The reference swing ankle dips below the ground (z < 0) by more than GROUND_TOL."""
 
 
+class FootprintWarning(UserWarning):
+    """A fixed end posture (first or last snapshot) holds a foot on the ground off its footprint."""
+
+
 class SampleTimeWarning(UserWarning):
     """The sample time asked for does not divide the duration; the one used is said."""
 
@@ -200,6 +204,20 @@ class Problem:
             path[on] = np.stack([plan.footprint[on, g], np.full(on.sum(), foot.ankle_height),
                                  np.zeros(on.sum())], axis=1)
             target[mine] = path[mine]
+        # The end postures are fixed (the first and last snapshots): there the task is what
+        # they give, and a contact foot they hold off its footprint is said in a warning.
+        ax, az = self.task_ankle(self.q_ref)
+        ends = [0, self.K]
+        have = np.concatenate([np.hstack([ax, az]), self.task_pitch(self.q_ref)[:, None]], axis=1)
+        for k in ends:
+            off = float(np.hypot(*(have[k, :2] - target[k, :2])))
+            tilt = abs(float(have[k, 2] - target[k, 2]))
+            if off > ANKLE_TOL or tilt > PITCH_TOL:
+                foot = feet[int(other[k])].name
+                self._warn(f"{self.motion.source}: snapshots: the {'first' if k == 0 else 'last'} snapshot holds "
+                           f"foot {foot!r} {off * 1000:.1f} mm from its footprint (sole pitch {tilt * 1000:.1f} mrad); "
+                           "the end postures stay fixed, so the walk cannot be feasible", FootprintWarning)
+            target[k] = have[k]
         self.ankle_ref = target[:, :2].copy()
         self.pitch_ref = target[:, 2].copy()
 
