@@ -44,7 +44,7 @@ DEFAULTS = dict(alpha=0.8, max_iter=100, paper_exact=False, momentum_step="smoot
                 vertical_weight=3.0, zmp_margin=1e-3, momentum_margin=0.05, diverge_window=8,
                 max_step_rad=0.2, verbose=False)
 _FLAGS = ("paper_exact", "verbose")
-WALK_VERTICAL_WEIGHT = 0.5  # the default vertical_weight in a walk (a motion with contacts)
+WALK_VERTICAL_WEIGHT = 0.5  # the default vertical_weight in a walk with double support
 EXPLODE = 50.0  # a step over EXPLODE * max_step_rad means the linear systems blew up
 
 
@@ -256,7 +256,7 @@ def solve(problem: Problem, callback=None, q0=None, **options) -> Solution:
     """Run the iterative scheme from the reference (or ``q0`` [K+1, n]); options in DEFAULTS."""
     o = _options(options)
     p = problem
-    if options.get("vertical_weight") is None and p.contacts:
+    if options.get("vertical_weight") is None and p.contacts and bool(np.any(p.plan.contact.sum(axis=1) > 1)):
         # A walk: in double support both feet are held, and the closed chain realises the
         # balance step's delta x only with some vertical motion; the single-support default
         # (3.0) then slows the scheme to a linear crawl (walk3: 41 iterations, 9 at 0.5).
