@@ -371,3 +371,11 @@ def test_an_end_posture_off_its_footprint_is_a_warning():
     ax, az = p.task_ankle(p.q_ref)
     assert (ax[0, 0], az[0, 0]) == pytest.approx(tuple(p.ankle_ref[0]), abs=1e-15)
     assert az[0, 0] > 0.01
+
+
+def test_check_describes_a_walk(capsys):
+    path = resolve("walk3", "motions")
+    assert main(["check", str(path)]) == 0
+    out = capsys.readouterr().out
+    # 0.4 s standing + 2 x 0.2 s double support + 0.4 s at the end, at 10 ms (closed intervals)
+    assert "a walk of 5 contacts, footprints from 0 to 0.54 m, double support at 124 of 361 samples" in out

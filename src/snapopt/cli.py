@@ -337,6 +337,11 @@ def cmd_check(args) -> int:
                 p = make_problem(model, mo)
                 print_warnings(p)
                 msg += f"; valid for model {p.model.name!r} (K = {p.K}, grid dt {p.dt:.6g} s)"
+                if p.contacts:   # a walk: say what the supports make of it
+                    both = p.plan.contact.sum(axis=1) > 1
+                    msg += (f"; a walk of {len(p.contacts)} contacts, footprints from "
+                            f"{min(c.x for c in p.contacts):g} to {max(c.x for c in p.contacts):g} m, "
+                            f"double support at {int(both.sum())} of {p.K + 1} samples")
             else:
                 msg += "; no model given (use --model, or a model field) so the joints were not checked"
             print(msg)
