@@ -379,3 +379,40 @@ def test_check_describes_a_walk(capsys):
     out = capsys.readouterr().out
     # 0.4 s standing + 2 x 0.2 s double support + 0.4 s at the end, at 10 ms (closed intervals)
     assert "a walk of 5 contacts, footprints from 0 to 0.54 m, double support at 124 of 361 samples" in out
+
+
+def _paper_dict():
+    return copy.deepcopy(read_toml(resolve("paper", "models")))
+
+
+def test_feet_without_foot_table_or_swing_ankle():
+    from snapopt.model import model_from_dict
+    d = _paper_dict()
+    d.pop("foot")
+    d.pop("swing_ankle")
+    d["feet"][0].update(heel=0.05, toe=0.12)
+    d["feet"][1].update(heel=0.06, toe=0.13, ankle_height=0.02)
+    m = model_from_dict(d, source="m.toml")
+    assert (m.heel, m.toe) == (0.05, 0.12) and m.swing_ankle == "shank_sw"
+    assert m.feet[1].ankle_height == 0.02
+    d["feet"][1].pop("heel")
+    with pytest.raises(InputError, match=r"^m\.toml: feet\[1\]\.heel: missing required field"):
+        model_from_dict(d, source="m.toml")
+
+
+@pytest.mark.parametrize("change, field, words", [
+    (lambda d: d["feet"].pop(), "feet", "need exactly two feet"),
+    (lambda d: d["feet"].__setitem__(1, {"name": "left", "link": "shank_st"}), "feet",
+     "exactly one foot must be on the root link"),
+    (lambda d: d["feet"][1].update(joint="knee_sw"), "feet[1].joint", "already belongs to a link"),
+    (lambda d: d["feet"][1].update(link="shin_sw"), "feet[1].link", "did you mean 'shank_sw'?"),
+    (lambda d: d["feet"][0].update(joint="ankle_x"), "feet[0].joint", "uses its joint 'ankle_st'"),
+    (lambda d: d["feet"][1].update(name="right"), "feet[1].name", "duplicate foot name 'right'"),
+])
+def test_bad_feet_are_one_line_errors(change, field, words):
+    from snapopt.model import model_from_dict
+    d = _paper_dict()
+    change(d)
+    with pytest.raises(InputError) as e:
+        model_from_dict(d, source="m.toml")
+    assert str(e.value).startswith(f"m.toml: {field}: ") and words in str(e.value), str(e.value)
