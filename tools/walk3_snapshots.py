@@ -21,7 +21,7 @@ def leg(hip, ankle, thigh, shank):
     # angle at the hip between hip->ankle and hip->knee (law of cosines)
     a = math.acos((thigh**2 + d**2 - shank**2) / (2 * thigh * d))
     base = math.atan2(dx, dz)           # direction of hip->ankle
-    th = base - a                       # knee forward: turn towards +x (smaller angle from up... down is pi)
+    th = base - a                       # one of the two knee positions; the other below
     kx, kz = hip[0] + thigh * math.sin(th), hip[1] + thigh * math.cos(th)
     if kx < hip[0] + (ankle[0] - hip[0]) * (kz - hip[1]) / dz:   # knee must be ahead of the hip-ankle line
         th = base + a
@@ -86,8 +86,7 @@ def main(which):
         thigh_st = tr + math.pi            # knee -> hip
         tl, sl = leg(hip, la, th_l, sh_l)  # thigh_sw hip -> knee, shank_sw knee -> ankle
         lean = 0.03
-        a = {"ankle_st": shank_st - 0.0, "knee_st": thigh_st - shank_st}
-        swing = i % 3  # arm phase
+        a = {"ankle_st": shank_st, "knee_st": thigh_st - shank_st}   # right sole flat
         phase = math.sin(2 * math.pi * t / (c["single"] + c["double"]) / 2)
         if which == "paper":
             a["hip_st"] = lean - thigh_st
@@ -103,8 +102,8 @@ def main(which):
             a["neck"] = 0.0
             a["hip_sw"] = tl - lean - math.pi
             a["knee_sw"] = sl - tl
-        a["ankle_sw"] = (sl - math.pi) - 0.0   # left sole flat: ankle->knee direction
-        # wrap
+        a["ankle_sw"] = sl - math.pi           # left sole flat: its ankle->knee direction
+        # wrapped to (-180, 180] deg
         a = {k: (v + math.pi) % (2 * math.pi) - math.pi for k, v in a.items()}
         rows.append((t, a))
     total = rows[-1][0]
