@@ -22,6 +22,7 @@ from . import physics
 BIG = 1e19          # a bound at or beyond this is infinite (CasADi/Ipopt convention)
 FZ_MIN = 0.01       # contact row: F_z >= 1 % of the static weight M g (eq. 2)
 ANKLE_BOX_MM = 0.5  # swing-ankle rows: a box of ±0.5 mm per axis keeps the Euclidean error < 1 mm
+PITCH_BOX_MRAD = 0.5  # a walk's sole-pitch row: the task foot's sole within ±0.5 mrad of its pitch
 LIMIT_TOL = 1e-9    # rad, joint limits
 UNLOADED_MIN = 1e-3  # the smallest violation reported where F_z <= 0 (the ZMP is then meaningless)
 
@@ -121,6 +122,25 @@ class SwingPath(Block):
         return p.ankle_tol + 1e-9
 
 
+class SolePitch(Block):
+    """A walk's task foot (the one that is not the root) at its sole pitch: (pitch -
+    pitch_ref) in mrad within ±PITCH_BOX_MRAD, so a foot on the ground is flat and a swinging
+    one leaves and lands flat (Problem.pitch_ref); the violation is |pitch - pitch_ref| in rad.
+    Only a walk (a motion with contacts) has this row."""
+
+    name, rows, unit, metric = "pitch", 1, "rad", "max_foot_pitch_error_rad"
+    lower, upper = (-PITCH_BOX_MRAD,), (PITCH_BOX_MRAD,)
+
+    def g(self, c):
+        return [(c["pitch"] - c["pitch_ref"]) * 1000.0]
+
+    def violation(self, p, R):
+        return np.abs(R[..., 0]) / 1000.0
+
+    def tolerance(self, p):
+        return p.pitch_tol + 1e-12
+
+
 class Contact(Block):
     """The stance foot presses on the ground. The program asks F_z/(M g) >= FZ_MIN: the two
     ZMP rows alone only add up to (hi - lo) F_z >= 0, which an unloaded foot (F_z -> 0)
@@ -169,26 +189,48 @@ class JointLimits(Block):
 
 
 ZMP, MOMENTUM, SWING, CONTACT, LIMITS = ZmpBound(), MomentumBand(), SwingPath(), Contact(), JointLimits()
-BLOCKS = (ZMP, MOMENTUM, SWING, CONTACT, LIMITS)
+PITCH = SolePitch()
+BLOCKS = (ZMP, MOMENTUM, SWING, CONTACT, LIMITS)              # single support
+WALK_BLOCKS = (ZMP, MOMENTUM, SWING, CONTACT, PITCH, LIMITS)  # a walk: the sole pitch besides
 G_BLOCKS = tuple(b for b in BLOCKS if b.rows)      # the rows of g, in this order per sample
-BY_NAME = {b.name: b for b in BLOCKS}
+WALK_G_BLOCKS = tuple(b for b in WALK_BLOCKS if b.rows)
+BY_NAME = {b.name: b for b in WALK_BLOCKS}
 
 
-def parameters(p, Fz, minus_My, h, ankle_x=None, ankle_z=None, interior=True) -> dict:
-    """The quantities and parameters the blocks read, on the interior samples of ``p`` (numpy)."""
+def is_walk(p) -> bool:
+    """Whether problem ``p`` is a walk (its motion has contacts): then the pitch row is imposed."""
+    return bool(getattr(p, "contacts", None))
+
+
+def blocks_of(p) -> tuple:
+    """The blocks problem ``p`` is judged by (WALK_BLOCKS for a walk, else BLOCKS)."""
+    return WALK_BLOCKS if is_walk(p) else BLOCKS
+
+
+def g_blocks(walk: bool) -> tuple:
+    """The blocks with rows in g, in their order per sample."""
+    return WALK_G_BLOCKS if walk else G_BLOCKS
+
+
+def parameters(p, Fz, minus_My, h, ankle_x=None, ankle_z=None, interior=True, pitch=None) -> dict:
+    """The quantities and parameters the blocks read, on the interior samples of ``p`` (numpy);
+    ``pitch``: the task foot's sole pitch (a walk)."""
     s = slice(1, -1) if interior else slice(None)
     c = {"Fz": Fz, "minus_My": minus_My, "h": h, "zmp_lower": p.zmp_lower[s], "zmp_upper": p.zmp_upper[s],
          "band": p.band, "Mg": float(p.w.sum()) * physics.G,
          "ankle_ref_x": p.ankle_ref[s, 0], "ankle_ref_z": p.ankle_ref[s, 1]}
     if ankle_x is not None:
         c.update(ankle_x=ankle_x, ankle_z=ankle_z)
+    if pitch is not None and getattr(p, "pitch_ref", None) is not None:
+        c.update(pitch=pitch, pitch_ref=p.pitch_ref[s])
     return c
 
 
 def verdict(p, maxima: dict, factor: float = 1.0, names=None) -> bool:
-    """True when every block in ``names`` (default all) has its largest violation ``maxima[name]``
-    within ``factor`` times its tolerance (NaN fails). The one feasibility test."""
-    for name in names or BY_NAME:
+    """True when every block in ``names`` (default all of ``blocks_of(p)``) has its largest
+    violation ``maxima[name]`` within ``factor`` times its tolerance (NaN fails). The one
+    feasibility test."""
+    for name in names or [b.name for b in blocks_of(p)]:
         v = maxima[name]
         if not v <= factor * BY_NAME[name].tolerance(p):
             return False
@@ -198,7 +240,7 @@ def verdict(p, maxima: dict, factor: float = 1.0, names=None) -> bool:
 def shortfalls(p, maxima: dict) -> list[str]:
     """The blocks whose violation exceeds the tolerance, in words."""
     out = []
-    for b in BLOCKS:
+    for b in WALK_BLOCKS:
         v = maxima.get(b.name)
         if v is None or v <= b.tolerance(p):
             continue
@@ -210,34 +252,42 @@ def shortfalls(p, maxima: dict) -> list[str]:
             out.append(f"swing ankle {v * 1000:.3g} mm off its path (tolerance {p.ankle_tol * 1000:g} mm)")
         elif b is CONTACT:
             out.append("the vertical ground force F_z <= 0 at some sample")
+        elif b is PITCH:
+            out.append(f"a foot's sole {v * 1000:.3g} mrad off its pitch (tolerance {p.pitch_tol * 1000:g} mrad)")
         else:
             out.append(f"a joint {math.degrees(v):.3g} deg beyond its limit")
     return out or ["non-finite values"]
 
 
-def offsets() -> dict:
-    """Row offset of each block of g within one sample's rows, and the rows per sample."""
+def offsets(walk: bool = False) -> dict:
+    """Row offset of each block of g within one sample's rows."""
     out, o = {}, 0
-    for b in G_BLOCKS:
+    for b in g_blocks(walk):
         out[b.name] = o
         o += b.rows
     return out
 
 
-NG_PER = sum(b.rows for b in G_BLOCKS)
-OFFSETS = offsets()
+def ng_per(walk: bool = False) -> int:
+    """Rows of g per interior sample (6; 7 in a walk)."""
+    return sum(b.rows for b in g_blocks(walk))
 
 
-def split_rows(g: np.ndarray) -> dict:
-    """The constraint vector g [(K-1) * NG_PER] as block name -> rows [K-1, block rows]."""
-    G = np.asarray(g, float).reshape(-1, NG_PER)
-    return {b.name: G[:, OFFSETS[b.name]:OFFSETS[b.name] + b.rows] for b in G_BLOCKS}
+NG_PER = ng_per(False)
+OFFSETS = offsets(False)
+
+
+def split_rows(g: np.ndarray, walk: bool = False) -> dict:
+    """The constraint vector g [(K-1) * ng_per(walk)] as block name -> rows [K-1, block rows]."""
+    G = np.asarray(g, float).reshape(-1, ng_per(walk))
+    off = offsets(walk)
+    return {b.name: G[:, off[b.name]:off[b.name] + b.rows] for b in g_blocks(walk)}
 
 
 def violations_from_g(p, g) -> dict:
     """Block name -> largest violation (evaluator's units) of the constraint vector g; limits
     are not in g and are left out."""
-    R = split_rows(g)
+    R = split_rows(g, is_walk(p))
     with np.errstate(divide="ignore", invalid="ignore"):
         return {name: largest(BY_NAME[name].violation(p, rows)) for name, rows in R.items()}
 

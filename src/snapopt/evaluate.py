@@ -39,8 +39,8 @@ def evaluate(problem: Problem, q: np.ndarray) -> dict:
     p = problem
     q = np.asarray(q, dtype=float)
     K = p.K
-    x, z = physics.mass_positions(p.kin, q)
-    ax, az = physics.ankle_position(p.kin, q)
+    x, z = p.positions(q)            # world frame, rooted at each sample's stance foot
+    ax, az = p.task_ankle(q)
     ankle = np.hstack([ax, az])
     c = criteria(p, x, z, q)
     zmp, fz, h = (np.concatenate([[np.nan], c[k], [np.nan]]) for k in ("zmp", "Fz", "h"))
@@ -57,11 +57,17 @@ def evaluate(problem: Problem, q: np.ndarray) -> dict:
                   and np.all(np.isfinite(h[inner])) and np.all(fz[inner] > 0))
     violations = {"zmp": largest(zmp_v), "momentum": largest(mom_v), "swing_ankle": largest(ankle_err),
                   "contact": largest(contact_v), "limits": largest(lim_v)}
+    if cons.is_walk(p):
+        # a walk's task foot at its sole pitch on every sample, as the swing path
+        pitch_v = cons.PITCH.measure(p, cons.parameters(p, None, None, None, interior=False,
+                                                        pitch=p.task_pitch(q)))
+        violations["pitch"] = largest(pitch_v)
     metrics = {
         "max_zmp_violation_m": violations["zmp"],
         "max_momentum_violation": violations["momentum"],
         "rms_deviation_deg": math.degrees(float(np.sqrt(np.mean((q - p.q_ref) ** 2)))),
         "max_swing_ankle_error_m": violations["swing_ankle"],
+        "max_foot_pitch_error_rad": violations.get("pitch", 0.0),
         "max_limit_violation_deg": math.degrees(violations["limits"]),
         "objective": p.objective(q) if np.all(np.isfinite(q)) else math.inf,
         "rms_joint_acceleration_rad_s2": float(np.sqrt(np.mean(acc**2))),
