@@ -86,11 +86,29 @@ def test_compiled_key_tells_a_walk_from_single_support():
     assert compiled.key_of(a) != compiled.key_of(b)
 
 
-def test_iterative_uses_the_mass_step_in_a_walk(walk3):
-    sol = snapopt.solve(walk3, solver="iterative", max_iter=1)
-    assert sol.options["step"] == "mass"
-    with pytest.raises(InputError, match="step='joint' does not handle walks"):
-        snapopt.solve(walk3, solver="iterative", step="joint")
+@pytest.mark.parametrize("step", ["joint", "mass"])
+def test_both_iterative_steps_solve_a_walk_with_the_feet_on_their_tasks(walk3, step):
+    """The joint step (the default) and the mass step on walk3: feasible by the evaluator, and
+    every foot on the ground at its footprint and flat, from the world-frame kinematics."""
+    kw = {} if step == "joint" else {"step": "mass"}
+    sol = snapopt.solve(walk3, solver="iterative", **kw)
+    assert sol.options["step"] == step and sol.status == "converged" and sol.feasible, sol.message
+    p, q = walk3, sol.q
+    for g, f in enumerate(p.model.feet):
+        x, z = p.foot_ankle(q, g)
+        on = p.plan.contact[:, g]
+        assert on.any() and not on.all()
+        np.testing.assert_allclose(x[on, 0], p.plan.footprint[on, g], atol=1e-3)
+        np.testing.assert_allclose(z[on, 0], f.ankle_height, atol=1e-3)
+        assert np.max(np.abs(p.foot_pitch(q, g)[on])) <= p.pitch_tol
+
+
+def test_the_joint_step_tracks_the_reference_closer_than_the_mass_step(walk3):
+    """Both land on feasible trajectories; the joint step minimises the objective's metric."""
+    joint = snapopt.solve(walk3, solver="iterative")
+    mass = snapopt.solve(walk3, solver="iterative", step="mass")
+    assert joint.feasible and mass.feasible
+    assert joint.metrics["objective"] < mass.metrics["objective"]
 
 
 def test_walk_with_inertia_is_refused():

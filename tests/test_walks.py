@@ -298,10 +298,11 @@ def test_single_support_contact_list_reproduces_the_walk_golden():
     np.testing.assert_array_equal(p.zmp_lower, legacy.zmp_lower)
     np.testing.assert_array_equal(p.zmp_upper, legacy.zmp_upper)
     np.testing.assert_allclose(p.ankle_ref, legacy.ankle_ref, atol=1e-15)
-    # a walk's iterative default is the mass step; the golden file holds the single-support
-    # default (the joint step), so the legacy problem is solved with the mass step alongside
-    sol = snapopt.solve(p, solver="iterative")
-    assert sol.options["step"] == "mass"
+    # The paper's mass step: its joint update holds the left sole's pitch with ankle_sw alone
+    # (a massless joint), so the answer is the single-support one. (The joint step, the
+    # default, minimises the objective with the pitch held, which moves the other joints
+    # too: a walk's own problem. The golden file holds the single-support joint step.)
+    sol = snapopt.solve(p, solver="iterative", step="mass")
     want = snapopt.solve(legacy, solver="iterative", step="mass")
     cols = [p.joints.index(j) for j in JOINTS]
     assert sol.status == want.status == "converged" and sol.iterations == want.iterations

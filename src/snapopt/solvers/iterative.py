@@ -346,19 +346,14 @@ def _bounded(step, limit, cap=True):
     return step, ""
 
 
-def _choose_step(o: dict, walk: bool = False) -> dict:
+def _choose_step(o: dict) -> dict:
     """``step`` left unset is "joint", unless the paper's raw update or its momentum step is
     asked for: those belong to the paper's mass-space scheme, so it is "mass"; asking for them
-    with step="joint" is an error. A walk (a motion with contacts) uses "mass": the joint step
-    eliminates a single swing-ankle task and does not yet handle the rooted kinematics and the
-    sole-pitch task of a walk."""
+    with step="joint" is an error."""
     mass_only = [k for k in ("paper_exact", "momentum_step")
                  if (k == "paper_exact" and o[k]) or (k == "momentum_step" and o[k] != "smooth")]
-    if walk and o["step"] == "joint":
-        raise InputError("iterative: option step='joint' does not handle walks (a motion with contacts) yet; "
-                         "use step='mass', the default in a walk")
     if o["step"] is None:
-        o["step"] = "mass" if mass_only or walk else "joint"
+        o["step"] = "mass" if mass_only else "joint"
     elif mass_only and o["step"] == "joint":
         raise InputError(f"iterative: option {mass_only[0]} applies to step='mass' (the paper's per-mass step), "
                          f"not step='joint'")
@@ -369,7 +364,7 @@ def solve(problem: Problem, options: IterativeOptions, callbacks=()) -> SolverRe
     """Run the iterative scheme from the reference (or ``options.q0``); each iterate goes to
     ``callbacks``."""
     p = problem
-    o = _choose_step(options_dict(options), bool(p.contacts))
+    o = _choose_step(options_dict(options))
     if o["vertical_weight"] is None:
         # A walk: in double support both feet are held, and the closed chain realises the
         # balance step's delta x only with some vertical motion; the single-support default

@@ -15,7 +15,9 @@ with H the Hessian of the reported objective, sum_k ||W dtheta^k||^2 + lambda su
   the projection of eq. (18) asks delta r = -alpha r, here with F_z's own variation kept;
 - momentum rows: h_C,y^k outside +-b(1 - margin), for k = 0..K-1 (the first segment h^0
   included, see iterative._momentum_dx_smooth), asked to move by alpha (+-b' - h);
-- the swing-ankle task on every interior sample (its drift corrected too).
+- the swing-ankle task on every interior sample (its drift corrected too); in a walk the
+  task foot's ankle and sole pitch (three rows), with the positions in the world frame and
+  the Jacobians of each sample's rooted kinematics (Problem.positions, rooting.py).
 
 The rows inside their bounds are free, but a step must not push them out: after each
 solve, the free rows that the linearised step would take across a bound are added, held
@@ -35,7 +37,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.linalg.lapack import dgbsv
 
-from .. import physics
+from .. import physics, rooting
 from ..problem import Problem
 
 REG = 1e-10      # the KKT's (2,2) block: keeps it regular if frozen joints cost the ankle rank
@@ -127,36 +129,57 @@ def _solve_by_sample(r, c, v, key, rhs):
     return u[inv]
 
 
+def _task(p: Problem, q):
+    """The task rows per interior sample: the swing ankle's (x, z), and in a walk the task
+    foot's (the one that is not the root) ankle and sole pitch, from each sample's rooted
+    kinematics (rooting.py). Returns J_t [K-1, t, n] and the errors e_t [K-1, t] (target -
+    current; m, and rad for the pitch)."""
+    qi = q[1:-1]
+    Ja = p._by_root(qi, lambda kin, qq: (physics.ankle_jacobian(kin, qq),))[0]     # [K-1, 2, n]
+    ax, az = p.task_ankle(qi)
+    e = p.ankle_ref[1:-1] - np.hstack([ax, az])
+    if p.pitch_ref is None:
+        return Ja, e
+    # the pitch is affine in q: d pitch / dq = c_other - c_root (rooting.foot_rows)
+    fr = rooting.foot_rows(p.model)
+    c = np.array([fr[1 - f].c - fr[f].c for f in range(len(fr))])                  # [F, n]
+    Jp = c[p.root[1:-1]][:, None, :]
+    ep = (p.pitch_ref[1:-1] - p.task_pitch(qi))[:, None]
+    return np.concatenate([Ja, Jp], axis=1), np.hstack([e, ep])
+
+
 def _ankle_null_space(p: Problem, q):
-    """Per interior sample, the swing-ankle task J_a dtheta = e_a solved in closed form:
-    dtheta = dp + N u with dp = J_a^+ e_a and N [n, n-2] an orthonormal basis of J_a's null
-    space (numpy SVD, batched). Returned on all samples k = 0..K (zero at the fixed ends)."""
+    """Per interior sample, the task J_t dtheta = e_t (_task: the swing ankle, and a walk's
+    task-foot pitch; t rows) solved in closed form: dtheta = dp + N u with dp = J_t^+ e_t and
+    N [n, n-t] an orthonormal basis of J_t's null space (numpy SVD, batched). Returned on all
+    samples k = 0..K (zero at the fixed ends)."""
     K, n = p.K, p.n
-    Ja = physics.ankle_jacobian(p.kin, q[1:-1])                     # [K-1, 2, n]
-    ax, az = physics.ankle_position(p.kin, q[1:-1])
-    ea = p.ankle_ref[1:-1] - np.hstack([ax, az])
+    Ja, ea = _task(p, q)                                            # [K-1, t, n], [K-1, t]
+    t = Ja.shape[1]
     U, sv, Vt = np.linalg.svd(Ja)                                   # Vt [K-1, n, n]
-    N = np.zeros((K + 1, n, n - 2))
-    N[1:-1] = np.transpose(Vt[:, 2:, :], (0, 2, 1))
+    N = np.zeros((K + 1, n, n - t))
+    N[1:-1] = np.transpose(Vt[:, t:, :], (0, 2, 1))
     dp = np.zeros((K + 1, n))
-    # J_a^+ e_a = V_r diag(1/s) U^T e_a
-    dp[1:-1] = np.einsum("kin,ki->kn", Vt[:, :2, :], np.einsum("kji,kj->ki", U, ea) / sv)
+    # J_t^+ e_t = V_r diag(1/s) U^T e_t
+    dp[1:-1] = np.einsum("kin,ki->kn", Vt[:, :t, :], np.einsum("kji,kj->ki", U, ea) / sv)
     return N, dp
 
 
 def joint_space_step(p: Problem, q, alpha: float, zmp_margin: float, momentum_margin: float, H=None):
     """delta theta [K-1, n] of one projection (module docstring); ``H`` from objective_metric if cached.
 
-    The ankle task is eliminated per sample (_ankle_null_space): the unknowns are the n - 2
-    null-space coordinates u^k, which narrows the banded KKT system."""
+    The ankle task is eliminated per sample (_ankle_null_space): the unknowns are the n - t
+    null-space coordinates u^k (t = 2 task rows, 3 in a walk), which narrows the banded KKT
+    system."""
     K, n = p.K, p.n
-    m, r = K - 1, n - 2
-    nv = m * r
-    x, z = physics.mass_positions(p.kin, q)
-    Jx, Jz = physics.jacobians(p.kin, q, p.kin.B)                  # [K+1, N, n], once per step
+    # world-frame positions and each sample's rooted Jacobians (the same q in every rooting)
+    x, z = p.positions(q)
+    Jx, Jz = p._by_root(q, lambda kin, qq: physics.jacobians(kin, qq, kin.B))   # [K+1, N, n], once per step
     mMy, Fz, B_My, B_Fz = zmp_linearisation(p, x, z, Jx, Jz, q)    # rows k = 1..K-1
     h, B_h = momentum_linearisation(p, x, z, Jx, Jz, q)             # rows k = 0..K-1
     N, dp = _ankle_null_space(p, q)
+    m, r = K - 1, N.shape[2]                                        # r = n - (task rows)
+    nv = m * r
     s0, s1, s2, wd = objective_metric(p) if H is None else H
     # the metric in u: H'_{j,j+d} = s_d N_j^T N_{j+d} (+ N_j^T W^2 N_j for d = 0), and the
     # linear term g = N^T H dp
