@@ -141,3 +141,16 @@ def test_verify_refuses_a_walk(tmp_path):
         verify.read(tmp_path)
     d = json.loads((tmp_path / "solution.json").read_text())
     assert d["schema"] == "snapopt.solution/2" and len(set(d["stance"])) == 2
+
+
+@pytest.mark.parametrize("solver", ["iterative", "nlp", "qp"])
+def test_walk_solution_json_recomputes_from_points_alone(solver):
+    """A walk's solution.json: the ZMP and h_n recomputed from the world-frame points, time
+    and zmp.ankle_height (0 in a walk) equal the stored values and lie in the bounds, for
+    every backend (tests/support.py, no snapopt code)."""
+    from support import check_recomputation
+    sol = snapopt.solve(snapopt.Problem("kid", "kid_walk3"), solver=solver)
+    assert sol.feasible, sol.message
+    d = json.loads(json.dumps(sol.to_json_dict()))
+    assert d["zmp"]["ankle_height"] == 0.0 and d["schema"] == "snapopt.solution/2"
+    check_recomputation(d)
