@@ -183,7 +183,7 @@ def test_a_problem_that_does_not_fit_is_refused(solver, monkeypatch):
     assert "300 MB available (SNAPOPT_MEMORY_LIMIT_MB)" in msg
     k_max = int(msg.split("at most K = ")[1].split()[0])
     # the K it names fits, one more does not
-    assert 1.25 * memory.estimate_mb(solver, k_max, 9) <= 300 < 1.25 * memory.estimate_mb(solver, k_max + 1, 9)
+    assert 1.25 * memory.estimate_mb(solver, k_max, p.n) <= 300 < 1.25 * memory.estimate_mb(solver, k_max + 1, p.n)
     assert (nlp.BUILDS.builds, qp.BUILDS.builds) == builds              # refused before building
 
 

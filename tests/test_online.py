@@ -79,7 +79,7 @@ def test_fix_samples_rejects_bad_input(walk_problem):
     p = window_problem(walk_problem, 0, 40)
     with pytest.raises(InputError, match="fix_samples: samples: 41 is not in 0..40"):
         p.fix_samples([41], p.q_ref[:1])
-    with pytest.raises(InputError, match=r"fix_samples: postures: expected \[1, 9\]"):
+    with pytest.raises(InputError, match=rf"fix_samples: postures: expected \[1, {p.n}\]"):
         p.fix_samples([3], np.zeros(4))
     bad = p.q_ref[3].copy()
     bad[1] = p.limits[1, 1] + 0.1
@@ -93,7 +93,7 @@ def test_window_problem_is_the_full_problems_rows(walk_problem):
     assert w.K == 60 and w.dt == p.dt and w.band == p.band and w.scale == p.scale
     for name in ("t", "q_ref", "zmp_lower", "zmp_upper", "ankle_ref", "q_lower", "q_upper"):
         assert np.array_equal(getattr(w, name), getattr(p, name)[20:81]), name
-    assert p.K == 100 and p.q_ref.shape == (101, 9)      # the full problem is untouched
+    assert p.K == 100 and p.q_ref.shape == (101, 10)     # the full problem is untouched (10 joints)
     # the window's objective is the full objective's terms at its interior samples
     q = p.q_ref + 0.001 * np.sin(np.arange(p.K + 1))[:, None]
     wq = window_problem(p, 20, 80, {20: q[20]})
@@ -182,7 +182,7 @@ def test_measured_state_closes_the_loop(walk_problem):
     assert w.feasible and not seg.fallback
     with pytest.raises(InputError, match="measured_state: expected q and one of q_prev or qdot"):
         planner.step({"q": q})
-    with pytest.raises(InputError, match="measured_state: q: expected 9 finite angles"):
+    with pytest.raises(InputError, match=f"measured_state: q: expected {p.n} finite angles"):
         planner.step(State(q=np.zeros(3), q_prev=np.zeros(3)))
     far = q.copy()
     far[1] = p.limits[1, 1] + 0.1

@@ -89,9 +89,14 @@ def window_problem(problem: Problem, k0: int, k1: int, fixed=None) -> Problem:
         # is, and the path is kept where the plan can still move. Without this a measured
         # state off the path would make every window infeasible at samples nothing can
         # change. The stitched Solution is judged on the full problem's path.
-        ax, az = physics.ankle_position(w.kin, w.q_lower[local])
+        # (world frame, each sample's rooted kinematics: task_ankle; in a walk the task foot's
+        # sole pitch is where it is too)
+        ax, az = w.task_ankle(w.q_lower)
         w.ankle_ref = w.ankle_ref.copy()
-        w.ankle_ref[local] = np.hstack([ax, az])
+        w.ankle_ref[local] = np.hstack([ax, az])[local]
+        if w.pitch_ref is not None:
+            w.pitch_ref = w.pitch_ref.copy()
+            w.pitch_ref[local] = w.task_pitch(w.q_lower)[local]
     return w
 
 
@@ -258,7 +263,8 @@ class Planner:
         last = self._last
         warm = getattr(last, "warm", None) if last is not None else None
         if warm is not None:
-            from .formulation import NG_PER
+            from .constraints import is_walk, ng_per
+            NG_PER = ng_per(is_walk(win))
             n, m, mo = win.n, win.K - 1, last.problem.K - 1
             # new interior sample j (1..m) is the old window's sample j + shift
             j = np.arange(1, m + 1) + (win.offset - last.problem.offset)

@@ -93,14 +93,23 @@ def read(path, reference: bool = False) -> Trajectory:
         raise InputError(f"{path}: cannot read solution: {e.strerror or e}") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise InputError(f"{path}: not a solution.json: not JSON text ({e})") from None
-    if not isinstance(d, dict) or d.get("schema") != "snapopt.solution/1":
-        raise InputError(f"{path}: schema: expected 'snapopt.solution/1'")
+    if not isinstance(d, dict) or d.get("schema") not in ("snapopt.solution/1", "snapopt.solution/2"):
+        raise InputError(f"{path}: schema: expected 'snapopt.solution/2' (or 'snapopt.solution/1')")
     if not isinstance(d.get("model"), dict):
         raise InputError(f"{path}: missing required field 'model'")
     model = model_from_dict(d["model"], source=f"{path}:model")   # parsing and validation only
     joints = d.get("joints")
     if not isinstance(joints, list) or sorted(map(str, joints)) != sorted(model.joints):
         raise InputError(f"{path}: joints: expected the model's joints {model.joints}, got {joints!r}")
+    if model.feet:
+        # single support: the other foot's own ankle joint ([[feet]]) turns a massless sole and
+        # is not part of the multibody; the model without [[feet]] has the same masses and links
+        model = model_from_dict({k: v for k, v in d["model"].items() if k != "feet"}, source=f"{path}:model")
+    stance = d.get("stance")
+    if isinstance(stance, list) and len(set(map(str, stance))) > 1:
+        # the multibody's base is held at O, the one stance ankle: a walk's root switch is not modelled
+        raise InputError(f"{path}: stance: verify checks single support only; this walk stands on "
+                         f"{', '.join(sorted(set(map(str, stance))))} in turn")
     t = _array(path, d, "time")
     K = len(t) - 1
     if K < 2 or not np.all(np.diff(t) > 0) or np.ptp(np.diff(t)) > 1e-9 * max(1.0, t[-1]):

@@ -493,6 +493,8 @@ def point_problem(study: Study, point: Point):
             t = json.loads(json.dumps(motion_t))
             for s in t["snapshots"]:
                 for j in model.joints:   # a fixed order, so that a seed means the same draw
+                    if j not in s["angles"]:
+                        continue         # a foot's own ankle left out: splined to keep that sole flat
                     a = float(s["angles"][j]) + float(rng.uniform(-study.perturb_deg, study.perturb_deg))
                     s["angles"][j] = float(min(max(a, lim[j][0]), lim[j][1]))
             return t

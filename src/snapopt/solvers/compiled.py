@@ -1,7 +1,8 @@
 """The per-sample derivatives of the program, compiled to C once per (model, weights, lambda).
 
-``Formulation.stage`` is sample k's objective term f_k and six constraints g_k as a function
-of (theta^{k-1}, theta^k, theta^{k+1}) and sample k's parameters. It does not depend on K or
+``Formulation.stage`` is sample k's objective term f_k and six constraints g_k (seven in a
+walk, the sole pitch) as a function of (theta^{k-1}, theta^k, theta^{k+1}) and sample k's
+parameters. It does not depend on K or
 on dt (dt is an input), so one set of derivative Functions serves every K of a model:
 
 - ``fg``   (stage inputs) -> (f_k, g_k)
@@ -44,7 +45,7 @@ _LOADED: dict = {}          # library path -> loaded Functions (one dlopen per p
 _LOCK = threading.Lock()
 _TMP_PREFIX = ".compile-"   # a compile's own temporary folder in the cache folder
 # the modules whose source defines the program: a change in any of them is another library
-_SOURCES = ("formulation.py", "physics.py", "model.py", "solvers/compiled.py")
+_SOURCES = ("formulation.py", "constraints.py", "physics.py", "rooting.py", "model.py", "solvers/compiled.py")
 
 
 def cache_dir() -> Path:
@@ -76,12 +77,13 @@ _SRC_DIGEST = None
 
 
 def key_of(problem) -> str:
-    """The library's name: a hash of the model, the weights, lambda, CasADi and the program's source."""
+    """The library's name: a hash of the model, the weights, lambda, whether it is a walk (whose
+    stage takes the roots, footprints and pitch target), CasADi and the program's source."""
     global _SRC_DIGEST
     if _SRC_DIGEST is None:
         _SRC_DIGEST = _source_digest()
     what = json.dumps([problem.model.to_dict(), [float(w) for w in problem.weights], float(problem.smoothness),
-                       ca.__version__, _SRC_DIGEST], sort_keys=True, default=repr)
+                       bool(getattr(problem, "contacts", None)), ca.__version__, _SRC_DIGEST], sort_keys=True, default=repr)
     return hashlib.sha256(what.encode()).hexdigest()[:24]
 
 

@@ -46,7 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import solve_banded
 
-from .. import physics
+from .. import physics, rooting
 from ..callbacks import IterationRecord, report
 from ..constraints import verdict
 from ..errors import InputError
@@ -71,8 +71,9 @@ class IterativeOptions:
     momentum_step: str = option("smooth", "smooth (default) or paper, the momentum step of eqs. 34-40 "
                                           "as written", choices=("smooth", "paper"), flag="--momentum-step")
     smoothing_time: float = option(0.02, "s, time scale of the smooth momentum step's penalty", min=0)
-    vertical_weight: float = option(3.0, "weight of the masses' vertical side motion in the joint step",
-                                    min=0)
+    vertical_weight: float | None = option(None, "weight of the masses' vertical side motion in the mass "
+                                                 "step's joint update (default 3.0; 0.5 in a walk with "
+                                                 "double support)", min=0)
     zmp_margin: float | None = option(None, "m, target inside the ZMP bounds (default min(1 mm, 10 % of "
                                             "the foot)); less than half the foot", min=0)
     momentum_margin: float = option(0.05, "target inside the band, a fraction of it", min=0, max=1,
@@ -89,6 +90,8 @@ class IterativeOptions:
 # path and the limits are kept by the joint step itself (not with paper_exact).
 OWN_CRITERIA = ("zmp", "momentum")
 ZMP_MARGIN = 1e-3   # m, the default zmp_margin on a foot of 2 cm or more
+VERTICAL_WEIGHT = 3.0       # the default vertical_weight
+WALK_VERTICAL_WEIGHT = 0.5  # the default vertical_weight in a walk with double support
 EXPLODE = 50.0  # a step over EXPLODE * max_step_rad means the linear systems blew up
 
 
@@ -250,13 +253,21 @@ def _joint_step(p: Problem, q, dx, paper_exact: bool, vertical_weight: float = 0
     corrected too) and the joints inside their limits (active joints are frozen at the limit).
     """
     qi = q[1:-1]
-    J, Jz = physics.jacobians(p.kin, qi, p.kin.B)        # [K-1, N, n] each
+    # Jacobians of each sample's rooted kinematics (rooting.py; translation-free)
+    J, Jz = p._by_root(qi, lambda kin, qq: physics.jacobians(kin, qq, kin.B))   # [K-1, N, n] each
     if paper_exact:
         return (np.linalg.pinv(J) @ dx[..., None])[..., 0]
     n = p.n
-    Ja = physics.ankle_jacobian(p.kin, qi)              # [K-1, 2, n]
-    ax, az = physics.ankle_position(p.kin, qi)
+    Ja = p._by_root(qi, lambda kin, qq: (physics.ankle_jacobian(kin, qq),))[0]  # [K-1, 2, n]
+    ax, az = p.task_ankle(qi)
     ea = p.ankle_ref[1:-1] - np.hstack([ax, az])
+    if p.pitch_ref is not None:
+        # a walk: the task foot's sole pitch too (flat on the ground, its path in swing);
+        # pitch is affine in q, so its Jacobian is the constant row of rooting.pitch
+        Jp = _pitch_rows(p)[p.root[1:-1]]                                       # [K-1, n]
+        Ja = np.concatenate([Ja, Jp[:, None, :]], axis=1)
+        ea = np.concatenate([ea, (p.pitch_ref[1:-1] - p.task_pitch(qi))[:, None]], axis=1)
+    nt = Ja.shape[1]
     Jt = np.transpose(J, (0, 2, 1))
     H = Jt @ J + 1e-9 * np.eye(n)
     if vertical_weight:
@@ -265,13 +276,13 @@ def _joint_step(p: Problem, q, dx, paper_exact: bool, vertical_weight: float = 0
     free = np.ones_like(qi, dtype=bool)
     target = np.zeros_like(qi)
     for _ in range(3):
-        KKT = np.zeros((len(qi), n + 2, n + 2))
+        KKT = np.zeros((len(qi), n + nt, n + nt))
         KKT[:, :n, :n] = np.where(free[:, :, None] & free[:, None, :], H, 0.0)
         KKT[:, :n, n:] = np.where(free[:, :, None], np.transpose(Ja, (0, 2, 1)), 0.0)
         KKT[:, n:, :n] = np.where(free[:, None, :], Ja, 0.0)
         idx = np.arange(n)
         KKT[:, idx, idx] += np.where(free, 0.0, 1.0)
-        KKT[:, n:, n:] = -1e-10 * np.eye(2)  # keeps the system regular if frozen joints cost ankle rank
+        KKT[:, n:, n:] = -1e-10 * np.eye(nt)  # keeps the system regular if frozen joints cost ankle rank
         fixed = ~free
         tfix = np.where(fixed, target, 0.0)[..., None]
         rhs_top = np.where(free, g - (H @ tfix)[..., 0], target)
@@ -312,12 +323,16 @@ def _backtrack(p: Problem, q, step, score, tries: int):
         q1 = np.clip(q1, p.q_lower, p.q_upper)
         if i == tries:
             break
-        x, z = physics.mass_positions(p.kin, q1)
+        x, z = p.positions(q1)
         zv, hv = _violations(p, x, z, q1)[:2]
         if _merit(p, zv, hv) < score:
             break
         t *= 0.5
     return q1
+def _pitch_rows(p: Problem) -> np.ndarray:
+    """d(task-foot pitch)/dq for each root foot [F, n] (the other foot's pitch, rooting.py)."""
+    rows = rooting.foot_rows(p.model)
+    return np.array([rows[1 - f].c - rows[f].c for f in range(len(rows))])
 
 
 def _bounded(step, limit, cap=True):
@@ -348,8 +363,14 @@ def _choose_step(o: dict) -> dict:
 def solve(problem: Problem, options: IterativeOptions, callbacks=()) -> SolverResult:
     """Run the iterative scheme from the reference (or ``options.q0``); each iterate goes to
     ``callbacks``."""
-    o = _choose_step(options_dict(options))
     p = problem
+    o = _choose_step(options_dict(options))
+    if o["vertical_weight"] is None:
+        # A walk: in double support both feet are held, and the closed chain realises the
+        # balance step's delta x only with some vertical motion; the single-support default
+        # (3.0) then slows the scheme to a linear crawl (walk3: 41 iterations, 9 at 0.5).
+        double = p.contacts and bool(np.any(p.plan.contact.sum(axis=1) > 1))
+        o["vertical_weight"] = WALK_VERTICAL_WEIGHT if double else VERTICAL_WEIGHT
     width = float(np.min(p.zmp_upper - p.zmp_lower))
     if o["zmp_margin"] is None:          # the default: at most 10 % of a small foot
         o["zmp_margin"] = min(ZMP_MARGIN, 0.1 * width)
@@ -369,7 +390,7 @@ def solve(problem: Problem, options: IterativeOptions, callbacks=()) -> SolverRe
     H = objective_metric(p) if o["step"] == "joint" else None     # the objective's metric, fixed per problem
     held = np.zeros(len(p.w), bool)    # masses whose A_i of eq. (39) was singular (paper step)
     while True:
-        x, z = physics.mass_positions(p.kin, q)
+        x, z = p.positions(q)           # world frame, each sample rooted at its stance foot
         zv, hv, Fz, mMy, h = _violations(p, x, z, q)
         zmax, hmax = float(zv.max()), float(hv.max())
         score = _score(p, zv, hv)
@@ -414,7 +435,7 @@ def solve(problem: Problem, options: IterativeOptions, callbacks=()) -> SolverRe
             # momentum adaptation (eqs. 25-41), from the updated positions
             q1 = q.copy()
             q1[1:-1] += step
-            x, z = physics.mass_positions(p.kin, q1)
+            x, z = p.positions(q1)
             h = physics.momentum_trajectory(x, z, p.w, p.dt, p.spin, q1)
             if o["momentum_step"] == "paper":
                 dx, held_now = _momentum_dx(p, x, z, h, alpha, o["momentum_margin"])

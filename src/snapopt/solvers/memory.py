@@ -38,18 +38,19 @@ BYTES_PER_NNZ = {"nlp": 105.0, "qp": 104.0}
 SAFETY = 1.25
 K_LINEAR = 3000         # samples up to which the measured peaks grow linearly ...
 P_BEYOND = 1.62         # ... and the exponent beyond (lower bound from K = 10 000)
-ROWS_PER_SAMPLE = 6    # formulation.NG_PER
+ROWS_PER_SAMPLE = 6    # constraints.NG_PER (a walk has one more, the sole pitch)
 
 
-def nnz_per_sample(n: int) -> int:
+def nnz_per_sample(n: int, rows: int = ROWS_PER_SAMPLE) -> int:
     v = 3 * n
-    return ROWS_PER_SAMPLE * v + v * (v + 1) // 2
+    return rows * v + v * (v + 1) // 2
 
 
-def estimate_mb(solver: str, K: int, n: int) -> float:
-    """Estimated peak resident memory (MB) of a ``solver`` solve with K intervals and n joints."""
+def estimate_mb(solver: str, K: int, n: int, rows: int = ROWS_PER_SAMPLE) -> float:
+    """Estimated peak resident memory (MB) of a ``solver`` solve with K intervals, n joints and
+    ``rows`` constraint rows per sample."""
     m = max(K - 1, 0)
-    return BASE_MB[solver] + BYTES_PER_NNZ[solver] * m * nnz_per_sample(n) / 1e6 * _growth(m)
+    return BASE_MB[solver] + BYTES_PER_NNZ[solver] * m * nnz_per_sample(n, rows) / 1e6 * _growth(m)
 
 
 def _growth(m: int) -> float:
@@ -93,18 +94,20 @@ def available_mb() -> tuple[float | None, str]:
 
 def check_fits(solver: str, problem) -> None:
     """InputError, saying how large a K fits, when ``problem``'s solve would not fit in memory."""
+    from ..constraints import is_walk, ng_per
     K, n, duration = problem.K, problem.n, problem.motion.duration
+    rows = ng_per(is_walk(problem))
     avail, source = available_mb()
     if avail is None:
         return
-    need = SAFETY * estimate_mb(solver, K, n)
+    need = SAFETY * estimate_mb(solver, K, n, rows)
     if need <= avail:
         return
     # the largest K with need(K) <= avail (need grows with K): bisection
     lo, hi = 1, K
     while hi - lo > 1:
         mid = (lo + hi) // 2
-        if SAFETY * estimate_mb(solver, mid, n) <= avail:
+        if SAFETY * estimate_mb(solver, mid, n, rows) <= avail:
             lo = mid
         else:
             hi = mid

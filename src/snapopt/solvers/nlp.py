@@ -6,7 +6,7 @@ bounds; objective = ``Problem.objective``). Ipopt and MUMPS ship inside the casa
 
 Build once, solve many:
 
-- ``Formulation.stage`` (sample k's objective term and six constraints, an SX Function
+- ``Formulation.stage`` (sample k's objective term and six constraints (seven in a walk), an SX Function
   built from the physics definitions) is differentiated once with SX AD: its Jacobian and
   the exact Hessian of its Lagrangian, two small SX Functions with common-subexpression
   elimination, compiled to C once per (model, weights, lambda) and cached on disk when a C
@@ -45,7 +45,7 @@ import numpy as np
 from .. import constraints as cons
 from ..callbacks import IterationRecord, report
 from ..errors import InputError
-from ..formulation import NG_PER, Formulation
+from ..formulation import Formulation
 from ..problem import Problem
 from . import compiled, memory
 from .base import Backend, SolverResult, max_iter_option, option, verbose_option
@@ -188,8 +188,8 @@ def _build(problem: Problem) -> _Built:
     # Jacobian of g_k and the exact Hessian of sigma f_k + lam_k' g_k (upper triangle), compiled
     # to C once per (model, weights, lambda) when a compiler works (compiled.py), mapped over
     # the K-1 samples and assembled (stagemap.py). f and g come from the same per-sample map.
-    stage_fns, how = compiled.stage_functions(problem, F.stage, NG_PER)
-    S = StageMap(F, stage_fns, NG_PER, MAP_THREADS)
+    stage_fns, how = compiled.stage_functions(problem, F.stage, F.ng_per)
+    S = StageMap(F, stage_fns, F.ng_per, MAP_THREADS)
     X, P, SIG, LAM = S.X, S.P, S.SIG, S.LAM
     fns = {
         "nlp": ca.Function("nlp", [X, P], [S.f, S.g], ["x", "p"], ["f", "g"]),

@@ -51,7 +51,7 @@ from .. import constraints as cons
 from ..callbacks import IterationRecord, report
 from ..errors import InputError, did_you_mean
 from ..evaluate import evaluate
-from ..formulation import NG_PER, Formulation
+from ..formulation import Formulation
 from ..problem import Problem
 from . import compiled, memory
 from .base import Backend, SolverResult, max_iter_option, option, recorded, start_option, starting_point, verbose_option
@@ -131,11 +131,11 @@ def _build(problem: Problem) -> _Built:
     memory.check_fits("qp", problem)
     t0 = time.perf_counter()
     F = Formulation(problem)
-    nx, ng = F.nx, NG_PER * (F.K - 1)
+    nx, ng = F.nx, F.ng_per * (F.K - 1)
     # g, J, f and grad f from the per-sample derivatives (compiled to C when a compiler works,
     # compiled.py), mapped over the samples (stagemap.py), as in the nlp backend
-    stage_fns, how = compiled.stage_functions(problem, F.stage, NG_PER)
-    S = StageMap(F, stage_fns, NG_PER)
+    stage_fns, how = compiled.stage_functions(problem, F.stage, F.ng_per)
+    S = StageMap(F, stage_fns, F.ng_per)
     # the constant Hessian of f, from the per-sample f_k (f is quadratic by construction)
     Hsp, hess = objective_hessian(F)
     Jsp = S.spJ
@@ -326,7 +326,7 @@ class _Point:
         self.sigma = np.where(v_hi > 0, -1.0, 1.0)
         self.viol = float(np.sum(self.v)) if self.finite else math.inf
         self.blocks = cons.violations_from_g(problem, self.g) if self.finite else \
-            {b.name: math.inf for b in cons.G_BLOCKS}
+            {b.name: math.inf for b in cons.g_blocks(cons.is_walk(problem))}
         self.zmp, self.mom, self.ankle = (self.blocks[n] for n in ("zmp", "momentum", "swing_ankle"))
 
 
