@@ -222,6 +222,11 @@ def joint_space_step(p: Problem, q, alpha: float, zmp_margin: float, momentum_ma
     var_key = np.repeat(np.arange(1, K), r).astype(float)
     d = dp.copy()
     prev = None
+    # rows held at a bound because the step would push them across it are inequalities held
+    # as equalities (an active set): one whose multiplier says the bound pulls rather than
+    # pushes is released, and not held again in this step
+    held_z, held_h = np.zeros(len(zs), bool), np.zeros(len(hs), bool)
+    free_z, free_h = np.zeros(len(zs), bool), np.zeros(len(hs), bool)
     for _ in range(MAX_ROUNDS):
         rows, cols, vals, rhs, keys = [], [], [], [], []
         nrow = 0
@@ -241,10 +246,12 @@ def joint_space_step(p: Problem, q, alpha: float, zmp_margin: float, momentum_ma
             nrow += len(ks)
 
         a = np.flatnonzero(zs)
+        za = a
         c_ = np.where(zs[a] > 0, hi_c[a], lo_c[a])
         add(a + 1, (-1, 0, 1), BN_My[a] - c_[:, None, None] * BN_Fz[a],
             zt[a] - (My_p0[a] - c_ * Fz_p0[a]))                     # r = -M_y - c F_z
         a = np.flatnonzero(hs)
+        ha = a
         add(a, (0, 1), BN_h[a], ht[a] - h_p0[a])
         fk, fj = np.nonzero(frozen)                                 # frozen joints: dtheta = target
         add(fk + 1, (0,), N[fk + 1, fj][:, None, :], target[fk, fj] - dp[fk + 1, fj])
@@ -266,12 +273,27 @@ def joint_space_step(p: Problem, q, alpha: float, zmp_margin: float, momentum_ma
         over = ((new > hi) | (new < lo)) & ~frozen
         mMy_p, Fz_p = mMy + _apply(B_My, d, 0), Fz + _apply(B_Fz, d, 0)
         h_p = h + _apply(B_h, d, 0)
-        z_up = (zs == 0) & (mMy_p > hi_c * Fz_p)
-        z_dn = (zs == 0) & (mMy_p < lo_c * Fz_p)
-        h_up = (hs == 0) & (h_p > band)
-        h_dn = (hs == 0) & (h_p < -band)
-        if not (over.any() or z_up.any() or z_dn.any() or h_up.any() or h_dn.any()):
+        # the multipliers of the held rows (upper bound: >= 0 when it pushes; lower: <= 0)
+        lam = sol[nv:nv + len(za) + len(ha)]
+        lz, lh = lam[:len(za)], lam[len(za):]
+        rel_z = np.zeros(len(zs), bool)
+        rel_z[za] = held_z[za] & (zs[za] * lz < 0)
+        rel_h = np.zeros(len(hs), bool)
+        rel_h[ha] = held_h[ha] & (hs[ha] * lh < 0)
+        z_up = (zs == 0) & ~free_z & (mMy_p > hi_c * Fz_p)
+        z_dn = (zs == 0) & ~free_z & (mMy_p < lo_c * Fz_p)
+        h_up = (hs == 0) & ~free_h & (h_p > band)
+        h_dn = (hs == 0) & ~free_h & (h_p < -band)
+        if not (over.any() or z_up.any() or z_dn.any() or h_up.any() or h_dn.any() or rel_z.any()
+                or rel_h.any()):
             break
+        zs, hs = np.where(rel_z, 0, zs), np.where(rel_h, 0, hs)
+        held_z &= ~rel_z
+        held_h &= ~rel_h
+        free_z |= rel_z
+        free_h |= rel_h
+        held_z |= z_up | z_dn
+        held_h |= h_up | h_dn
         frozen |= over
         target = np.clip(new, lo, hi) - qi
         zs = np.where(z_up, 1, np.where(z_dn, -1, zs))
