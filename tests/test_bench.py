@@ -208,3 +208,27 @@ def test_bad_values_are_exit_2(tmp_path, capsys, argv, word):
     assert code == 2, err
     assert len(err.strip().splitlines()) == 1 and word in err
     assert not (tmp_path / "o").exists()
+
+
+TIMING = {"wall_s", "solve_s", "build_s", "reported_solve_s"}
+
+
+@pytest.mark.slow
+def test_family_on_dask_gives_the_rows_of_the_in_process_run():
+    """The robustness family through the sweep engine (a LocalCluster of 2 workers) gives the
+    same rows as one process, timing apart, in instance order."""
+    cfg = dict(solvers=("iterative", "nlp"), quick=True, family=4, sample_times=(0.02,), warn=False)
+    here = bench.run(bench.BenchConfig(**cfg))
+    there = bench.run(bench.BenchConfig(**cfg, workers=2))
+
+    def rows(rep):
+        return [{k: v for k, v in r.items() if k not in TIMING} for r in rep["family"]["runs"]]
+    assert rows(there) == rows(here) and len(rows(here)) == 8
+    assert [r["instance"] for r in there["family"]["runs"]] == [0, 1, 2, 3] * 2
+
+
+def test_family_workers_and_scheduler_are_checked():
+    with pytest.raises(snapopt.InputError, match="--workers: must be an integer >= 1"):
+        bench.run(bench.BenchConfig(quick=True, workers=0))
+    with pytest.raises(snapopt.InputError, match="an external --scheduler has its own workers"):
+        bench.run(bench.BenchConfig(quick=True, workers=2, scheduler="tcp://127.0.0.1:1"))

@@ -82,6 +82,10 @@ class BenchConfig:
     online: bool = False   # add the online row: each solver as a receding horizon (online_row)
     warm_resolve: int | None = None   # nlp: perturbed motions at ±0.5° and ±2°, cold and warm (default 5, quick 2)
     scaling_to: int | None = None     # also K = 100, 300, ... up to this, one process per size (benchspeed)
+    # the robustness family on Dask (sweep.run_points): a running scheduler, or a LocalCluster
+    # of this many single-threaded workers; neither: in this process, one solve at a time
+    scheduler: str | None = None
+    workers: int | None = None
 
 
 def parse_solvers(text) -> list[str]:
@@ -131,6 +135,11 @@ def resolve_config(config: BenchConfig) -> dict:
             raise InputError(f"--{k}: expected an integer, got {cfg[k]!r}")
     if cfg["repeat"] < 1:
         raise InputError(f"--repeat: must be >= 1, got {cfg['repeat']}")
+    if config.workers is not None and (isinstance(config.workers, bool) or not isinstance(config.workers, int)
+                                       or config.workers < 1):
+        raise InputError(f"--workers: must be an integer >= 1, got {config.workers!r}")
+    if config.workers is not None and config.scheduler:
+        raise InputError("--workers: sets the size of a LocalCluster; an external --scheduler has its own workers")
     if cfg["family"] < 0:
         raise InputError(f"--family: must be >= 0 (0 skips the family), got {cfg['family']}")
     if cfg["perturb"] < 0:
@@ -170,10 +179,7 @@ class _Runner:
     def run(self, section, solver, problem, run, warmup, instance=None) -> dict:
         if self.bar is not None:
             self.bar.set_postfix_str(f"{section} {solver} K={problem.K}", refresh=False)
-        row = {"section": section, "solver": solver, "instance": instance, "K": problem.K,
-               "sample_time_s": problem.dt, "run": run, "warmup": warmup, "wall_s": None, "solve_s": None,
-               "build_s": None, "reported_solve_s": None, "status": "failed", "feasible": False,
-               "iterations": None, **{m: None for m in METRICS}, "message": ""}
+        row = _row(section, solver, problem, run, warmup, instance)
         if solver in self.load_errors:
             row["message"] = self.load_errors[solver]
         else:
@@ -207,6 +213,54 @@ class _Runner:
         if self.bar is not None:
             self.bar.update(1)
         return row
+
+
+@dataclass(frozen=True)
+class _FamilyPoint:
+    """One solve of the family for a Dask task (sweep.run_points needs an ``id``)."""
+
+    id: str
+    instance: int
+    solver: str
+    problem: object
+    options: dict
+
+
+def _family_row(point: _FamilyPoint) -> dict:
+    """The bench row of one family solve, on whichever worker runs it (timed there)."""
+    runner = _Runner([point.solver], {point.solver: point.options}, None)
+    runner.strict = False
+    return runner.run("family", point.solver, point.problem, 1, False, instance=point.instance)
+
+
+def _family_on_dask(config, solvers, opts, family, bar) -> dict:
+    """The family's rows per solver, solved as Dask tasks (the same rows as in-process, timed on
+    the workers), in instance order."""
+    from .sweep import run_points
+    points = [_FamilyPoint(f"family-{i}-{s}", i, s, p, dict(opts[s])) for i, p in enumerate(family)
+              for s in solvers]
+
+    def failed(point, e):      # a task that failed twice (e.g. its worker died): a failed row
+        return {**_row("family", point.solver, point.problem, 1, False, point.instance),
+                "message": f"{type(e).__name__}: {e}".splitlines()[0]}
+
+    fam = {s: [] for s in solvers}
+    for row in run_points(points, _family_row, scheduler=config.scheduler, workers=config.workers,
+                          on_error=failed):
+        fam[row["solver"]].append(row)
+        if bar is not None:
+            bar.update(1)
+    for s in solvers:
+        fam[s].sort(key=lambda r: r["instance"])
+    return fam
+
+
+def _row(section, solver, problem, run, warmup, instance=None) -> dict:
+    """A bench row before its solve: every field, the outcome "failed" until the solve says otherwise."""
+    return {"section": section, "solver": solver, "instance": instance, "K": problem.K,
+            "sample_time_s": problem.dt, "run": run, "warmup": warmup, "wall_s": None, "solve_s": None,
+            "build_s": None, "reported_solve_s": None, "status": "failed", "feasible": False,
+            "iterations": None, **{m: None for m in METRICS}, "message": ""}
 
 
 def _num(v):
@@ -316,10 +370,13 @@ def _measure(config, cfg, opts, problem, sizes, family, instances, rejected) -> 
                 rows = [runner.run("scaling", s, p, 0, True)]
                 rows += [runner.run("scaling", s, p, i, False) for i in range(1, R + 1)]
                 scaling[(s, p.K)] = rows
-        fam = {s: [] for s in solvers}
-        for i, p in enumerate(family):
-            for s in solvers:
-                fam[s].append(runner.run("family", s, p, 1, False, instance=i))
+        if config.scheduler or config.workers:
+            fam = _family_on_dask(config, solvers, opts, family, bar)
+        else:
+            fam = {s: [] for s in solvers}
+            for i, p in enumerate(family):
+                for s in solvers:
+                    fam[s].append(runner.run("family", s, p, 1, False, instance=i))
     finally:
         if bar is not None:
             bar.close()

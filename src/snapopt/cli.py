@@ -220,6 +220,10 @@ def _bench_arguments(p, names, flags) -> None:
     p.add_argument("--warm-resolve", type=_int, default=None, metavar="N",
                    help="nlp: N perturbed motions at ±0.5° and at ±2°, solved cold and warm (default 5, "
                         "--quick 2, 0 skips)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run the robustness family on this Dask scheduler, tcp://host:port (see snapopt sweep)")
+    p.add_argument("--workers", type=_int, default=None, metavar="N",
+                   help="run the robustness family on a Dask LocalCluster of N single-threaded workers")
     p.add_argument("--scaling-to", type=_int, default=None, metavar="K",
                    help="also solve K = 100, 300, 1000, 3000, 10000 up to K, one process per size, "
                         "with the peak memory of each")
@@ -257,7 +261,8 @@ def cmd_bench(args) -> int:
         solver_options={s: o for s, o in flag_options(given_solver_flags(args, flags), solvers, flags,
                                                       context="--solvers").items() if o},
         progress=not args.quiet, warn=not args.quiet, online=args.online,
-        warm_resolve=args.warm_resolve, scaling_to=args.scaling_to)
+        warm_resolve=args.warm_resolve, scaling_to=args.scaling_to, scheduler=args.scheduler,
+        workers=args.workers)
     bench.resolve_config(config)              # every value checked before --out is made
     created = missing_dirs(args.out)
     out = prepare_out(args.out)
