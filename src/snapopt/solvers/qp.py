@@ -522,16 +522,13 @@ def solve(problem: Problem, options: QPOptions, callbacks=()) -> SolverResult:
             return status, int(res.info.iter), warm[0][0][:nx].copy(), warm[0][1]
         return status, int(res.info.iter), None, None
 
-    history = []
-
     def last_row(pt, qp_status, **extra):
         """The record of the reported iterate ``pt``, reached without solving another QP."""
-        history.append({"iteration": it, "max_zmp_violation_m": pt.zmp, "max_momentum_violation": pt.mom,
-                        "max_swing_ankle_error_m": pt.ankle, "objective": pt.f, "violation_l1": pt.viol,
-                        "penalty": mu, "merit": pt.f + mu * pt.viol, "trust_radius": delta,
-                        "qp_status": qp_status, "qp_solves": 0, "osqp_iterations": 0, "accepted": False,
-                        **extra})
-        _emit(callbacks, history[-1])
+        _emit(callbacks, {"iteration": it, "max_zmp_violation_m": pt.zmp, "max_momentum_violation": pt.mom,
+                          "max_swing_ankle_error_m": pt.ankle, "objective": pt.f, "violation_l1": pt.viol,
+                          "penalty": mu, "merit": pt.f + mu * pt.viol, "trust_radius": delta,
+                          "qp_status": qp_status, "qp_solves": 0, "osqp_iterations": 0, "accepted": False,
+                          **extra})
     status, message = "max_iterations", ""
     it, bad_qps = 0, 0
     pending = {}                 # Ax of a new iterate, sent with the next QP
@@ -551,7 +548,6 @@ def solve(problem: Problem, options: QPOptions, callbacks=()) -> SolverResult:
         if d is None:
             bad_qps += 1
             rec.update(accepted=False, step_inf_rad=0.0)
-            history.append(rec)
             _emit(callbacks, rec)
             if bad_qps >= FAILED_QP_LIMIT:
                 status = "failed"
@@ -583,7 +579,6 @@ def solve(problem: Problem, options: QPOptions, callbacks=()) -> SolverResult:
             abs(pred) <= 1e-12 * max(1.0, abs(cur.f))
         if feasible(cur) and small and evaluate(p, F.q_of(cur.x, p))["feasible"]:
             rec["accepted"] = False
-            history.append(rec)
             _emit(callbacks, rec)
             status = "converged"
             message = f"violations within tolerance, step {step:.2e} rad"
@@ -591,7 +586,6 @@ def solve(problem: Problem, options: QPOptions, callbacks=()) -> SolverResult:
         if not feasible(cur) and mu >= MU_MAX and red <= FEAS_RTOL * cur.viol and \
                 (not tr_active or delta >= DELTA_MAX):
             rec["accepted"] = False
-            history.append(rec)
             _emit(callbacks, rec)
             status = "infeasible"
             message = (f"at the largest penalty the linearised constraints admit no reduction of the "
@@ -600,7 +594,6 @@ def solve(problem: Problem, options: QPOptions, callbacks=()) -> SolverResult:
             break
         if it >= max_iter:
             rec["accepted"] = False
-            history.append(rec)
             _emit(callbacks, rec)
             message = f"{max_iter} iterations"
             break
@@ -628,7 +621,6 @@ def solve(problem: Problem, options: QPOptions, callbacks=()) -> SolverResult:
         rec.update(accepted=bool(accepted), second_order_correction=soc,
                    merit_trial=float(phi0 - ared) if np.isfinite(ared) else None,
                    actual_decrease=float(ared) if np.isfinite(ared) else None, ratio=float(ratio))
-        history.append(rec)
         _emit(callbacks, rec)
         if saturated and mu < MU_MAX:
             mu = min(MU_FACTOR * mu, MU_MAX)
